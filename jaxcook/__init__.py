@@ -1,0 +1,6 @@
+"""jaxcook: a JAX-accelerated, vectorised Overcooked-AI simulator and trainer."""
+
+from jaxcook.env import Overcooked, make_batched_params, make_params
+
+__version__ = "0.1.0"
+__all__ = ["Overcooked", "make_params", "make_batched_params", "__version__"]

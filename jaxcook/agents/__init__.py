@@ -1,0 +1,1 @@
+"""Agents and partners: policies with the (params, obs, key) -> action interface, populations, scripted agents."""

@@ -1,0 +1,1 @@
+"""Human data: loading the 2019 trials, behaviour cloning."""
