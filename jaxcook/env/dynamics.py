@@ -57,14 +57,13 @@ def random_start_positions(key: jax.Array, params: EnvParams) -> tuple[jax.Array
     return pos, dirs
 
 
-def reset_state(key: jax.Array, params: EnvParams) -> State:
-    """Start state; with ``params.random_start`` the positions and orientations are drawn at random."""
+def reset_state(key: jax.Array, params: EnvParams, random_start: bool = False) -> State:
+    """Start state; with ``random_start`` (static) positions and orientations are drawn at random."""
     state = empty_state(params)
-    rpos, rdir = random_start_positions(key, params)
-    return state.replace(
-        pos=jnp.where(params.random_start, rpos, state.pos),
-        dir=jnp.where(params.random_start, rdir, state.dir),
-    )
+    if not random_start:
+        return state
+    pos, dirs = random_start_positions(key, params)
+    return state.replace(pos=pos, dir=dirs)
 
 
 def _pot_summary(state: State, params: EnvParams) -> tuple[jax.Array, jax.Array, jax.Array]:

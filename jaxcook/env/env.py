@@ -20,6 +20,7 @@ observation, for bootstrapping; unused, it costs nothing under jit).
 from __future__ import annotations
 
 import dataclasses
+import functools
 from typing import Callable, Sequence
 
 import jax
@@ -27,14 +28,19 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from jaxcook.env import observations
+from jaxcook.env import featurize, observations
 from jaxcook.env.dynamics import reset_state, transition
 from jaxcook.env.layouts import Layout, LayoutSpec, build_layout, stack_layouts
 from jaxcook.env.types import NUM_ACTIONS, EnvParams, Rules, State, StepInfo
 
+#: name -> fn(state, params, dtype) -> [2, ...] observations of both players ("_fixed": reference bugs fixed)
 OBSERVATIONS: dict[str, Callable] = {
     "lossless26": observations.lossless26,
     "lossless20": observations.lossless20,
+    "featurized96": featurize.featurized96,
+    "featurized62": featurize.featurized62,
+    "featurized96_fixed": functools.partial(featurize.featurized96, fixed=True),
+    "featurized62_fixed": functools.partial(featurize.featurized62, fixed=True),
 }
 
 _RULES = {"2019": Rules.R2019, "interact": Rules.INTERACT}
@@ -47,7 +53,7 @@ def make_params(
     """Parameters for one layout (a classic name in either naming scheme, grid text, or a built Layout).
 
     ``rules``: ``"2019"`` (default) or ``"interact"``. ``overrides``: any other :class:`EnvParams` field,
-    e.g. ``cook_time=10, horizon=200, random_start=True``.
+    e.g. ``cook_time=10, horizon=200``.
     """
     if rules not in _RULES:
         raise ValueError(f"unknown rule set {rules!r}; use one of {sorted(_RULES)}")
@@ -97,7 +103,8 @@ class Overcooked:
     """Static environment choices; methods are pure functions of (key, state, actions, params)."""
 
     obs: str = "lossless26"
-    obs_dtype: type = jnp.uint8
+    obs_dtype: type = jnp.int8
+    random_start: bool = False  # draw start positions and orientations at random (reference: fixed cells)
 
     def __post_init__(self):
         if self.obs not in OBSERVATIONS:
@@ -111,7 +118,7 @@ class Overcooked:
         return OBSERVATIONS[self.obs](state, params, dtype=self.obs_dtype)
 
     def reset(self, key: jax.Array, params: EnvParams) -> tuple[jax.Array, State]:
-        state = reset_state(key, params)
+        state = reset_state(key, params, self.random_start)
         return self.observe(state, params), state
 
     def step_env(self, state: State, actions: jax.Array, params: EnvParams):
@@ -125,7 +132,7 @@ class Overcooked:
         """One step with auto-reset of a finished game: (obs, state, reward, done, info)."""
         next_state, info = self.step_env(state, actions, params)
         done = next_state.time >= params.horizon
-        fresh = reset_state(key, params)
+        fresh = reset_state(key, params, self.random_start)
         out_state = jax.tree.map(lambda r, n: jnp.where(done, r, n), fresh, next_state)
         obs = self.observe(out_state, params)
         reward = jnp.sum(info.sparse_by_player)

@@ -6,8 +6,8 @@ indexed ``[x, y, channel]``, the observing player's planes first. ``lossless26``
 ``lossless20`` is the 2019 engine's 20-channel version (its channel list is documented on the function).
 On a padded layout the cells outside the real grid are 0 in every channel.
 
-Values are small non-negative integers; the default dtype is ``uint8`` (4x less memory traffic than float32,
-exact for cook times below 256). Networks cast to float.
+Values are small non-negative integers; the default dtype is ``int8`` (4x less memory traffic than float32,
+and on CPU faster to build than uint8; exact for cook times up to 127). Networks cast to float.
 """
 
 from __future__ import annotations
@@ -59,43 +59,56 @@ LOSSLESS20_CHANNELS = (
 )
 
 
-def _player_planes(state: State, shape: tuple[int, int]) -> tuple[jax.Array, jax.Array]:
-    """bool [2, H, W] location planes and bool [2, 4, H, W] orientation planes, per player."""
-    h, w = shape
-    ys = jnp.arange(h)[None, :, None]
-    xs = jnp.arange(w)[None, None, :]
-    loc = (ys == state.pos[:, 1, None, None]) & (xs == state.pos[:, 0, None, None])  # [2, H, W]
-    orient = loc[:, None] & (state.dir[:, None, None, None] == jnp.arange(4)[None, :, None, None])
-    return loc, orient
+_STATIC_TILES = (Tile.POT, Tile.COUNTER, Tile.ONION_DISPENSER, Tile.TOMATO_DISPENSER, Tile.DISH_DISPENSER, Tile.SERVING)
+_STATIC_TILES_2019 = (Tile.POT, Tile.COUNTER, Tile.ONION_DISPENSER, Tile.DISH_DISPENSER, Tile.SERVING)
 
 
-def _held_grid(state: State, loc: jax.Array, code: int) -> jax.Array:
-    """bool [H, W]: a player stands here holding ``code``."""
-    return jnp.any(loc & (state.held == code)[:, None, None], axis=0)
+class _Planes:
+    """Per-cell quantities both encodings use, computed x-major (``[W, H]``) so no final grid transpose."""
+
+    def __init__(self, state: State, params: EnvParams):
+        self.terrain = terrain = params.layout.terrain.T  # [W, H]
+        w, h = terrain.shape
+        xs = jnp.arange(w)[None, :, None]
+        ys = jnp.arange(h)[None, None, :]
+        self.loc = (xs == state.pos[:, 0, None, None]) & (ys == state.pos[:, 1, None, None])  # [2, W, H]
+        self.orient = self.loc[:, None] & (state.dir[:, None, None, None] == jnp.arange(4)[None, :, None, None])
+        self.obj = state.obj.T
+        self.onions = state.soup_onions.T
+        self.tomatoes = state.soup_tomatoes.T
+        self.tick = state.soup_tick.T
+        self.is_pot = terrain == Tile.POT
+        self.soup = self.obj == Obj.SOUP
+        self.state = state
+
+    def held(self, code: int) -> jax.Array:
+        """bool [W, H]: a player stands here holding ``code``."""
+        return jnp.any(self.loc & (self.state.held == code)[:, None, None], axis=0)
+
+    def held_soup(self, k: int) -> jax.Array:
+        """int [W, H]: ingredient ``k`` (0 onions, 1 tomatoes) of held soups, at the holders' cells."""
+        s = self.state
+        amount = jnp.where(s.held == Obj.SOUP, s.held_soup[:, k], 0)
+        return jnp.sum(self.loc * amount[:, None, None], axis=0)
+
+    def static(self, tiles) -> list[jax.Array]:
+        return [self.terrain == t for t in tiles]
 
 
-def _held_soup_grid(state: State, loc: jax.Array, k: int) -> jax.Array:
-    """int [H, W]: ingredient ``k`` (0 onions, 1 tomatoes) of held soups, at the holders' cells."""
-    amount = jnp.where(state.held == Obj.SOUP, state.held_soup[:, k], 0)
-    return jnp.sum(loc * amount[:, None, None], axis=0)
+def _assemble(planes: _Planes, shared: list[jax.Array], dtype) -> jax.Array:
+    """[loc_self, loc_other, orient_self x4, orient_other x4] + shared, per player -> [2, W, H, C].
+
+    Built channel-first (each plane a contiguous block, cheap to concatenate) and transposed once at the
+    end: several times faster on CPU than stacking planes along a trailing channel axis.
+    """
+    loc, orient = planes.loc, planes.orient
+    shared = jnp.stack([p.astype(dtype) for p in shared])  # [S, W, H]
+    own = jnp.concatenate([loc[:, None], loc[::-1, None], orient, orient[::-1]], axis=1).astype(dtype)
+    out = jnp.concatenate([own, jnp.broadcast_to(shared, (2,) + shared.shape)], axis=1)  # [2, C, W, H]
+    return jnp.transpose(out, (0, 2, 3, 1))
 
 
-def _per_player(own: jax.Array, other_first: bool) -> jax.Array:
-    return own[::-1] if other_first else own
-
-
-def _assemble(player_ch, shared_ch, dtype) -> jax.Array:
-    """Per player: [loc_self, loc_other, orient_self x4, orient_other x4] + shared; -> [2, W, H, C]."""
-    loc, orient = player_ch
-    views = []
-    for i in (0, 1):
-        j = 1 - i
-        planes = [loc[i], loc[j], *orient[i], *orient[j], *shared_ch]
-        views.append(jnp.stack([p.astype(dtype) for p in planes], axis=-1))  # [H, W, C]
-    return jnp.transpose(jnp.stack(views), (0, 2, 1, 3))  # [2, W, H, C]
-
-
-def lossless26(state: State, params: EnvParams, dtype=jnp.uint8) -> jax.Array:
+def lossless26(state: State, params: EnvParams, dtype=jnp.int8) -> jax.Array:
     """The current release's 26-channel lossless encoding for both players: ``[2, W, H, 26]``.
 
     Soups in a pot: idle -> ``onions_in_pot``/``tomatoes_in_pot``; cooking or ready -> ``*_in_soup``,
@@ -103,47 +116,28 @@ def lossless26(state: State, params: EnvParams, dtype=jnp.uint8) -> jax.Array:
     held) count as done with 0 time remaining. Held objects appear at the holder's cell. ``urgency`` is all
     ones when fewer than 40 steps remain in the horizon.
     """
-    terrain = params.layout.terrain
-    shape = terrain.shape
-    loc, orient = _player_planes(state, shape)
-    is_pot = terrain == Tile.POT
-    soup = state.obj == Obj.SOUP
-    in_pot = soup & is_pot
-    idle = state.soup_tick < 0
-    pot_idle = in_pot & idle
-    pot_active = in_pot & ~idle
-    loose_soup = soup & ~is_pot  # soups on counters
-    held_soup_here = _held_grid(state, loc, Obj.SOUP)
-    held_on = _held_soup_grid(state, loc, 0)
-    held_to = _held_soup_grid(state, loc, 1)
-    on, to = state.soup_onions, state.soup_tomatoes
-    onions_in_soup = jnp.where(pot_active | loose_soup, on, 0) + held_on
-    tomatoes_in_soup = jnp.where(pot_active | loose_soup, to, 0) + held_to
-    remaining = jnp.where(pot_active, params.cook_time - state.soup_tick, 0)
-    done = (pot_active & (state.soup_tick >= params.cook_time)) | loose_soup | held_soup_here
-    urgency = jnp.broadcast_to(params.horizon - state.time < 40, shape)
-    shared = [
-        is_pot,
-        terrain == Tile.COUNTER,
-        terrain == Tile.ONION_DISPENSER,
-        terrain == Tile.TOMATO_DISPENSER,
-        terrain == Tile.DISH_DISPENSER,
-        terrain == Tile.SERVING,
-        jnp.where(pot_idle, on, 0),
-        jnp.where(pot_idle, to, 0),
-        onions_in_soup,
-        tomatoes_in_soup,
-        remaining,
-        done,
-        (state.obj == Obj.DISH) | _held_grid(state, loc, Obj.DISH),
-        (state.obj == Obj.ONION) | _held_grid(state, loc, Obj.ONION),
-        (state.obj == Obj.TOMATO) | _held_grid(state, loc, Obj.TOMATO),
-        urgency,
+    q = _Planes(state, params)
+    idle = q.tick < 0
+    pot_idle = q.soup & q.is_pot & idle
+    pot_active = q.soup & q.is_pot & ~idle
+    loose = q.soup & ~q.is_pot  # soups on counters
+    in_soup = pot_active | loose
+    shared = q.static(_STATIC_TILES) + [
+        jnp.where(pot_idle, q.onions, 0),
+        jnp.where(pot_idle, q.tomatoes, 0),
+        jnp.where(in_soup, q.onions, 0) + q.held_soup(0),
+        jnp.where(in_soup, q.tomatoes, 0) + q.held_soup(1),
+        jnp.where(pot_active, params.cook_time - q.tick, 0),
+        (pot_active & (q.tick >= params.cook_time)) | loose | q.held(Obj.SOUP),
+        (q.obj == Obj.DISH) | q.held(Obj.DISH),
+        (q.obj == Obj.ONION) | q.held(Obj.ONION),
+        (q.obj == Obj.TOMATO) | q.held(Obj.TOMATO),
+        jnp.broadcast_to(params.horizon - state.time < 40, q.terrain.shape),
     ]
-    return _assemble((loc, orient), shared, dtype)
+    return _assemble(q, shared, dtype)
 
 
-def lossless20(state: State, params: EnvParams, dtype=jnp.uint8) -> jax.Array:
+def lossless20(state: State, params: EnvParams, dtype=jnp.int8) -> jax.Array:
     """The 2019 engine's 20-channel lossless encoding for both players: ``[2, W, H, 20]``.
 
     Channels (``LOSSLESS20_CHANNELS``): the 10 player planes, then pot / counter / onion dispenser / dish
@@ -152,22 +146,13 @@ def lossless20(state: State, params: EnvParams, dtype=jnp.uint8) -> jax.Array:
     pot: on a counter or held), ``dishes`` and ``onions`` (loose or held). The 2019 engine had one ingredient:
     tomatoes (current-release grids only) are not encoded here.
     """
-    terrain = params.layout.terrain
-    shape = terrain.shape
-    loc, orient = _player_planes(state, shape)
-    is_pot = terrain == Tile.POT
-    soup = state.obj == Obj.SOUP
-    in_pot = soup & is_pot
-    shared = [
-        is_pot,
-        terrain == Tile.COUNTER,
-        terrain == Tile.ONION_DISPENSER,
-        terrain == Tile.DISH_DISPENSER,
-        terrain == Tile.SERVING,
-        jnp.where(in_pot, state.soup_onions, 0),
-        jnp.where(in_pot, jnp.maximum(state.soup_tick, 0), 0),
-        (soup & ~is_pot) | _held_grid(state, loc, Obj.SOUP),
-        (state.obj == Obj.DISH) | _held_grid(state, loc, Obj.DISH),
-        (state.obj == Obj.ONION) | _held_grid(state, loc, Obj.ONION),
+    q = _Planes(state, params)
+    in_pot = q.soup & q.is_pot
+    shared = q.static(_STATIC_TILES_2019) + [
+        jnp.where(in_pot, q.onions, 0),
+        jnp.where(in_pot, jnp.maximum(q.tick, 0), 0),
+        (q.soup & ~q.is_pot) | q.held(Obj.SOUP),
+        (q.obj == Obj.DISH) | q.held(Obj.DISH),
+        (q.obj == Obj.ONION) | q.held(Obj.ONION),
     ]
-    return _assemble((loc, orient), shared, dtype)
+    return _assemble(q, shared, dtype)

@@ -116,7 +116,6 @@ class EnvParams:
     dish_pickup_reward: jax.Array = struct.field(default_factory=lambda: jnp.float32(3.0))
     soup_pickup_reward: jax.Array = struct.field(default_factory=lambda: jnp.float32(5.0))
     horizon: jax.Array = struct.field(default_factory=lambda: jnp.int32(400))
-    random_start: jax.Array = struct.field(default_factory=lambda: jnp.bool_(False))  # positions/orientations
 
 
 @struct.dataclass
