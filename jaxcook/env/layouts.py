@@ -140,7 +140,12 @@ def layout_spec(name_or_grid: str | Sequence[str], name: str | None = None) -> L
         canon = canonical_name(name_or_grid)  # a single line is a name; an unknown one raises
         return LayoutSpec(name=canon, grid=_CLASSIC[canon])
     if isinstance(name_or_grid, str):
-        rows = tuple(r.strip() for r in name_or_grid.strip("\n").split("\n"))
+        lines = [r.strip() for r in name_or_grid.split("\n")]
+        while lines and not lines[0]:
+            lines.pop(0)
+        while lines and not lines[-1]:
+            lines.pop()
+        rows = tuple(lines)
     else:
         rows = tuple(name_or_grid)
     validate_grid(rows)
