@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxcook.env.layouts import DIRECTIONS, Tile
-from jaxcook.env.types import NUM_EVENTS, Action, EnvParams, Event, Obj, Rules, State, StepInfo
+from jaxcook.env.types import GRID_DTYPE, NUM_EVENTS, Action, EnvParams, Event, Obj, Rules, State, StepInfo
 
 _DIRS = jnp.asarray(DIRECTIONS)  # int32 [4, 2]
 _MOVE_DELTA = jnp.concatenate([_DIRS, jnp.zeros((2, 2), jnp.int32)])  # per action, STAY/INTERACT = 0
@@ -26,7 +26,7 @@ _MOVE_DELTA = jnp.concatenate([_DIRS, jnp.zeros((2, 2), jnp.int32)])  # per acti
 def empty_state(params: EnvParams) -> State:
     """The standard start state: players on their start cells facing north, empty-handed, pots empty."""
     h, w = params.layout.shape
-    zeros = jnp.zeros((h, w), jnp.int32)
+    zeros = jnp.zeros((h, w), GRID_DTYPE)
     return State(
         pos=params.layout.start_pos.astype(jnp.int32),
         dir=jnp.zeros((2,), jnp.int32),
@@ -35,7 +35,7 @@ def empty_state(params: EnvParams) -> State:
         obj=zeros,
         soup_onions=zeros,
         soup_tomatoes=zeros,
-        soup_tick=jnp.full((h, w), -1, jnp.int32),
+        soup_tick=jnp.full((h, w), -1, GRID_DTYPE),
         time=jnp.int32(0),
         event_counts=jnp.zeros((2, NUM_EVENTS), jnp.int32),
         sparse_return=jnp.float32(0.0),
@@ -209,10 +209,10 @@ def _interact(state: State, i: int, action: jax.Array, params: EnvParams, pots0)
     state = state.replace(
         held=state.held.at[i].set(new_held),
         held_soup=state.held_soup.at[i].set(new_held_soup),
-        obj=jnp.where(at_target, cell_obj, state.obj),
-        soup_onions=jnp.where(at_target, cell_on, state.soup_onions),
-        soup_tomatoes=jnp.where(at_target, cell_to, state.soup_tomatoes),
-        soup_tick=jnp.where(at_target, cell_tk, state.soup_tick),
+        obj=jnp.where(at_target, cell_obj.astype(GRID_DTYPE), state.obj),
+        soup_onions=jnp.where(at_target, cell_on.astype(GRID_DTYPE), state.soup_onions),
+        soup_tomatoes=jnp.where(at_target, cell_to.astype(GRID_DTYPE), state.soup_tomatoes),
+        soup_tick=jnp.where(at_target, cell_tk.astype(GRID_DTYPE), state.soup_tick),
     )
     return state, sparse, shaped, ev
 
@@ -236,9 +236,9 @@ def _cook(state: State, params: EnvParams) -> State:
     items = state.soup_onions + state.soup_tomatoes
     tick = state.soup_tick
     auto = (params.rules == Rules.R2019) & is_soup & (tick < 0) & (items == 3)
-    tick = jnp.where(auto, 0, tick)
+    tick = jnp.where(auto, jnp.zeros_like(tick), tick)
     cooking = is_soup & (tick >= 0) & (tick < params.cook_time)
-    tick = jnp.where(cooking, tick + 1, tick)
+    tick = jnp.where(cooking, tick + jnp.ones_like(tick), tick)
     return state.replace(soup_tick=tick, time=state.time + 1)
 
 

@@ -31,7 +31,7 @@ from flax import struct
 from jaxcook.env import featurize, observations
 from jaxcook.env.dynamics import reset_state, transition
 from jaxcook.env.layouts import Layout, LayoutSpec, build_layout, stack_layouts
-from jaxcook.env.types import NUM_ACTIONS, EnvParams, Rules, State, StepInfo
+from jaxcook.env.types import MAX_COOK_TIME, NUM_ACTIONS, EnvParams, Rules, State, StepInfo
 
 #: name -> fn(state, params, dtype) -> [2, ...] observations of both players ("_fixed": reference bugs fixed)
 OBSERVATIONS: dict[str, Callable] = {
@@ -66,7 +66,12 @@ def make_params(
     for name, value in overrides.items():
         ref = getattr(params, name)
         fields[name] = jnp.asarray(value, dtype=ref.dtype)
-    return params.replace(**fields)
+    params = params.replace(**fields)
+    if not 1 <= int(params.cook_time) <= MAX_COOK_TIME:
+        raise ValueError(f"cook_time must be in 1..{MAX_COOK_TIME} (int8 cook ticks), got {int(params.cook_time)}")
+    if int(params.horizon) < 1:
+        raise ValueError(f"horizon must be >= 1, got {int(params.horizon)}")
+    return params
 
 
 def make_batched_params(layouts: Sequence[str | Layout], rules: str | Sequence[str] = "2019", **overrides):

@@ -22,7 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxcook.env.layouts import DIRECTIONS, Layout, Tile
-from jaxcook.env.types import NUM_EVENTS, EnvParams, Obj, State
+from jaxcook.env.types import GRID_DTYPE, NUM_EVENTS, EnvParams, Obj, State
 
 _DIR_INDEX = {tuple(int(v) for v in d): i for i, d in enumerate(DIRECTIONS)}
 _NAME_TO_OBJ = {"onion": Obj.ONION, "tomato": Obj.TOMATO, "dish": Obj.DISH, "soup": Obj.SOUP}
@@ -174,10 +174,10 @@ def state_from_arrays(fields: Mapping[str, np.ndarray]) -> State:
         dir=jnp.asarray(fields["dir"], jnp.int32),
         held=jnp.asarray(fields["held"], jnp.int32),
         held_soup=jnp.asarray(fields["held_soup"], jnp.int32),
-        obj=jnp.asarray(fields["obj"], jnp.int32),
-        soup_onions=jnp.asarray(fields["soup_onions"], jnp.int32),
-        soup_tomatoes=jnp.asarray(fields["soup_tomatoes"], jnp.int32),
-        soup_tick=jnp.asarray(fields["soup_tick"], jnp.int32),
+        obj=jnp.asarray(fields["obj"], GRID_DTYPE),
+        soup_onions=jnp.asarray(fields["soup_onions"], GRID_DTYPE),
+        soup_tomatoes=jnp.asarray(fields["soup_tomatoes"], GRID_DTYPE),
+        soup_tick=jnp.asarray(fields["soup_tick"], GRID_DTYPE),
         time=jnp.asarray(fields["time"], jnp.int32),
         event_counts=jnp.zeros(batch + (2, NUM_EVENTS), jnp.int32),
         sparse_return=jnp.zeros(batch, jnp.float32),
