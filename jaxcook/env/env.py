@@ -37,6 +37,7 @@ from jaxcook.env.types import MAX_COOK_TIME, NUM_ACTIONS, EnvParams, Rules, Stat
 OBSERVATIONS: dict[str, Callable] = {
     "lossless26": observations.lossless26,
     "lossless20": observations.lossless20,
+    "lossless20_fixed": functools.partial(observations.lossless20, fixed=True),
     "featurized96": featurize.featurized96,
     "featurized62": featurize.featurized62,
     "featurized96_fixed": functools.partial(featurize.featurized96, fixed=True),

@@ -1,0 +1,204 @@
+"""Environment throughput: jaxcook vs JaxMARL 0.2.0's Overcooked vs the reference engine, in one run.
+
+One env-step = one joint transition of both players. Every engine gets the same work per step: uniformly
+random joint actions, auto-reset at the 400-step horizon (episode clocks staggered so resets happen inside
+the timed window), and the 26-channel lossless observation of both players computed and *used*: it is
+materialised (``lax.optimization_barrier``, as a network or a rollout buffer would need it) and a strided
+sample of it is summed into a checksum that is returned, so XLA can neither drop nor skip it. The JAX engines run ``jit(scan(vmap(step)))``
+with per-env keys split every step; compile time is measured apart from run time (median of repeats,
+``block_until_ready`` on the checksum). The reference engine runs single-process (its ``mdp`` API).
+
+    python benchmarks/env_steps.py                  # full table (a few minutes on 2 cores)
+    python benchmarks/env_steps.py --quick          # N in {1, 1024, 4096}, fewer repeats
+
+JaxMARL is optional (``pip install 'jaxcook[bench]'``); the reference engine comes with the test extra.
+Results (with machine and versions) are also written as JSON (``--out``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import os
+import platform
+import sys
+import time
+import warnings
+from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from jaxcook.env import Overcooked, make_params  # noqa: E402
+
+HORIZON = 400
+JAXMARL_NAMES = {"cramped_room": "cramped_room", "counter_circuit": "counter_circuit"}
+REFERENCE_NAMES = {"cramped_room": "cramped_room", "counter_circuit": "counter_circuit_o_1order"}
+
+
+def machine() -> dict:
+    info = {"platform": platform.platform(), "python": platform.python_version(), "cpu_count": os.cpu_count()}
+    with contextlib.suppress(OSError):
+        info["loadavg"] = [round(x, 2) for x in os.getloadavg()]
+    with contextlib.suppress(OSError):
+        for line in open("/proc/cpuinfo"):
+            if line.startswith("model name"):
+                info["cpu_model"] = line.split(":", 1)[1].strip()
+                break
+    for pkg in ("jax", "jaxlib", "flax", "numpy", "jaxmarl", "overcooked"):
+        with contextlib.suppress(PackageNotFoundError):
+            info[pkg] = version(pkg)
+    info["devices"] = [str(d) for d in jax.devices()]
+    return info
+
+
+def _time(fn, args, repeats):
+    """Compile (lower+compile) time, then the median run time over ``repeats`` calls."""
+    t0 = time.perf_counter()
+    compiled = jax.jit(fn).lower(*args).compile()
+    compile_s = time.perf_counter() - t0
+    out = compiled(*args)
+    jax.block_until_ready(out)  # warm-up run
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = compiled(*args)
+        jax.block_until_ready(out)
+        times.append(time.perf_counter() - t0)
+    return compile_s, float(np.median(times)), out
+
+
+def _used(*arrays) -> jax.Array:
+    """Materialise the observations, then feed a strided sample of them into the checksum.
+
+    The barrier makes XLA write every observation to memory (as a network or rollout buffer needs it) and
+    the checksum depends on it, so the work cannot be removed; summing *every* element instead would time
+    mostly XLA's int8 reduction (it costs more than building the observation), the same for every engine.
+    """
+    arrays = jax.lax.optimization_barrier(arrays)
+    return sum(jnp.sum(a.reshape(a.shape[0], -1)[:, ::7], dtype=jnp.int32) for a in arrays)
+
+
+def bench_jaxcook(layout: str, n: int, t: int, repeats: int, obs: str):
+    env = Overcooked(obs=obs)
+    params = make_params(layout)
+    key = jax.random.PRNGKey(0)
+    _, state = jax.jit(jax.vmap(env.reset, in_axes=(0, None)))(jax.random.split(key, n), params)
+    state = state.replace(time=jax.random.randint(key, (n,), 0, HORIZON, dtype=jnp.int32))
+    vstep = jax.vmap(env.step, in_axes=(0, 0, 0, None))
+
+    def rollout(key, state, params):
+        def body(carry, _):
+            key, state, cs = carry
+            key, ka, ks = jax.random.split(key, 3)
+            actions = jax.random.randint(ka, (n, 2), 0, 6, dtype=jnp.int32)
+            obs_, state, reward, done, _ = vstep(jax.random.split(ks, n), state, actions, params)
+            return (key, state, cs + _used(obs_) + jnp.sum(reward).astype(jnp.int32)), None
+
+        (key, state, cs), _ = jax.lax.scan(body, (key, state, jnp.int32(0)), None, length=t)
+        return cs
+
+    compile_s, run_s, _ = _time(rollout, (key, state, params), repeats)
+    return {"compile_s": compile_s, "steps_per_s": n * t / run_s}
+
+
+def jaxmarl_available() -> bool:
+    try:
+        with contextlib.redirect_stdout(sys.stderr), warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            import jaxmarl  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def bench_jaxmarl(layout: str, n: int, t: int, repeats: int):
+    with contextlib.redirect_stdout(sys.stderr), warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        from jaxmarl.environments.overcooked import Overcooked as JMOvercooked
+        from jaxmarl.environments.overcooked import overcooked_layouts
+
+        env = JMOvercooked(layout=overcooked_layouts[JAXMARL_NAMES[layout]], max_steps=HORIZON)
+    key = jax.random.PRNGKey(0)
+    _, state = jax.jit(jax.vmap(env.reset))(jax.random.split(key, n))
+    state = state.replace(step=jax.random.randint(key, (n,), 0, HORIZON).astype(state.step.dtype))
+    vstep = jax.vmap(env.step)
+
+    def rollout(key, state):
+        def body(carry, _):
+            key, state, cs = carry
+            key, k0, k1, ks = jax.random.split(key, 4)
+            actions = {"agent_0": jax.random.randint(k0, (n,), 0, 6), "agent_1": jax.random.randint(k1, (n,), 0, 6)}
+            obs_, state, reward, _, _ = vstep(jax.random.split(ks, n), state, actions)
+            cs = cs + _used(obs_["agent_0"], obs_["agent_1"]) + jnp.sum(reward["agent_0"]).astype(jnp.int32)
+            return (key, state, cs), None
+
+        (key, state, cs), _ = jax.lax.scan(body, (key, state, jnp.int32(0)), None, length=t)
+        return cs
+
+    compile_s, run_s, _ = _time(rollout, (key, state), repeats)
+    return {"compile_s": compile_s, "steps_per_s": n * t / run_s}
+
+
+def bench_reference(layout: str, steps: int, repeats: int):
+    from peers.reference_engine import Runner
+
+    runner = Runner(REFERENCE_NAMES[layout], "mdp", with_obs=True, seed=0)
+    runner.run(200)  # warm-up
+    times = [runner.run(steps) for _ in range(repeats)]
+    return {"steps_per_s": steps / float(np.median(times))}
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--layouts", default="cramped_room,counter_circuit")
+    p.add_argument("--n-envs", default="1,64,1024,4096,16384")
+    p.add_argument("--steps", type=int, default=128, help="scan length T per timed call (capped by --max-env-steps)")
+    p.add_argument("--max-env-steps", type=int, default=1 << 19, help="cap on N*T per call")
+    p.add_argument("--repeats", type=int, default=5)
+    p.add_argument("--obs", default="lossless26", help="jaxcook observation (the peers always use lossless 26)")
+    p.add_argument("--reference-steps", type=int, default=3000)
+    p.add_argument("--no-jaxmarl", action="store_true")
+    p.add_argument("--no-reference", action="store_true")
+    p.add_argument("--quick", action="store_true", help="N in {1, 1024, 4096}, 3 repeats")
+    p.add_argument("--out", default="benchmarks/results/env_steps.json")
+    args = p.parse_args(argv)
+    if args.quick:
+        args.n_envs, args.repeats, args.reference_steps = "1,1024,4096", 3, 1500
+    layouts = args.layouts.split(",")
+    ns = [int(v) for v in args.n_envs.split(",")]
+    use_jaxmarl = not args.no_jaxmarl and jaxmarl_available()
+    use_reference = not args.no_reference
+    info = machine()
+    print(f"# machine: {info.get('cpu_model', '?')}, {info['cpu_count']} cores, jax {info.get('jax')}, "
+          f"jaxmarl {info.get('jaxmarl', 'not installed')}, overcooked {info.get('overcooked', 'not installed')}",
+          flush=True)
+    rows = []
+    for layout in layouts:
+        ref = bench_reference(layout, args.reference_steps, args.repeats) if use_reference else None
+        for n in ns:
+            t = max(16, min(args.steps, args.max_env_steps // n))
+            ours = bench_jaxcook(layout, n, t, args.repeats, args.obs)
+            peer = bench_jaxmarl(layout, n, t, args.repeats) if use_jaxmarl else None
+            row = {"layout": layout, "n_envs": n, "steps": t, "jaxcook": ours, "jaxmarl": peer, "reference": ref}
+            rows.append(row)
+            line = f"{layout:16s} N={n:6d}  jaxcook {ours['steps_per_s']:12,.0f}/s (compile {ours['compile_s']:.1f}s)"
+            if peer:
+                line += f"  jaxmarl {peer['steps_per_s']:11,.0f}/s  x{ours['steps_per_s'] / peer['steps_per_s']:.1f}"
+            if ref:
+                line += f"  reference {ref['steps_per_s']:8,.0f}/s  x{ours['steps_per_s'] / ref['steps_per_s']:.0f}"
+            print(line, flush=True)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps({"machine": info, "args": vars(args), "rows": rows}, indent=1))
+    print(f"# written {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
