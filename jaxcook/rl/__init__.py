@@ -1,0 +1,1 @@
+"""Reinforcement learning: networks, PPO, partners, training loops."""

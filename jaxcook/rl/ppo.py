@@ -1,0 +1,275 @@
+"""PPO, end to end in JAX: ``make_train(config)`` returns a pure ``train(key)`` (jit it, vmap it over seeds).
+
+One update = a rollout of ``rollout_len`` steps in ``num_envs`` games (``lax.scan``), GAE, then
+``update_epochs`` passes of ``num_minibatches`` minibatch steps of the clipped PPO objective (Adam, global
+gradient clipping, optional linear learning-rate annealing). The reward of each learner seat is
+``sparse + f * shaped`` with ``f = max(1 - t / shaping_horizon, 0)`` annealed per update (t = env steps so far),
+as in the 2019 paper. Games end only at the horizon, a truncation: the value of the state reached there
+bootstraps the return (computed only on the steps where some game ends, outside ``vmap``, so it is free on
+the other 399 steps).
+
+Self-play: the learner plays both seats (two data streams per game). Partner play: see
+:mod:`jaxcook.rl.partners`; the learner takes one seat, drawn per episode.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+from jaxcook.env import Overcooked, make_params
+from jaxcook.rl.networks import make_network
+
+
+@dataclasses.dataclass(frozen=True)
+class PPOConfig:
+    """Static hyperparameters (hashable). Build with :func:`ppo_config` to get unknown-key errors."""
+
+    layout: str = "cramped_room"
+    rules: str = "2019"
+    obs: str = "featurized96"
+    network: str = "mlp"  # "mlp" (featurized vectors) or "cnn" (lossless grids)
+    hidden: tuple[int, ...] = (128, 128)
+    num_envs: int = 64
+    rollout_len: int = 400
+    total_env_steps: int = 3_000_000
+    update_epochs: int = 4
+    num_minibatches: int = 8
+    lr: float = 1e-3
+    anneal_lr: bool = True
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    clip_eps: float = 0.2
+    ent_coef: float = 0.01
+    vf_coef: float = 0.5
+    max_grad_norm: float = 0.5
+    shaping_horizon: int = 1_500_000  # env steps over which the shaped-reward factor falls from 1 to 0
+    team_shaping: bool = True  # each seat gets both players' shaped reward (2019) or only its own
+    checkpoint_fractions: tuple[float, ...] = (0.25, 0.5, 0.75, 1.0)
+    horizon: int = 400
+
+    @property
+    def steps_per_update(self) -> int:
+        return self.num_envs * self.rollout_len
+
+    @property
+    def num_updates(self) -> int:
+        return max(1, self.total_env_steps // self.steps_per_update)
+
+    @property
+    def checkpoint_updates(self) -> tuple[int, ...]:
+        """Update indices (0-based) after which a checkpoint is kept; the last one is the final update."""
+        n = self.num_updates
+        return tuple(sorted({min(n - 1, max(0, int(round(f * n)) - 1)) for f in self.checkpoint_fractions}))
+
+    def validate(self) -> "PPOConfig":
+        if self.num_envs < 1 or self.rollout_len < 1:
+            raise ValueError("num_envs and rollout_len must be >= 1")
+        streams = self.num_envs * 2
+        if (streams * self.rollout_len) % self.num_minibatches:
+            raise ValueError(
+                f"num_minibatches={self.num_minibatches} must divide the batch of {streams * self.rollout_len} samples"
+            )
+        if any(not 0 < f <= 1 for f in self.checkpoint_fractions):
+            raise ValueError(f"checkpoint_fractions must be in (0, 1], got {self.checkpoint_fractions}")
+        if self.network == "cnn" and not self.obs.startswith("lossless"):
+            raise ValueError(f"the cnn network takes a lossless grid observation, not {self.obs!r}")
+        if self.network == "mlp" and not self.obs.startswith("featurized"):
+            raise ValueError(f"the mlp network takes a featurized observation, not {self.obs!r}")
+        return self
+
+
+_CONFIG_FIELDS = {f.name for f in dataclasses.fields(PPOConfig)}
+
+
+def ppo_config(**overrides) -> PPOConfig:
+    """A validated :class:`PPOConfig`; an unknown key raises ValueError naming it."""
+    unknown = set(overrides) - _CONFIG_FIELDS
+    if unknown:
+        raise ValueError(f"unknown PPO config key(s) {sorted(unknown)}; known: {sorted(_CONFIG_FIELDS)}")
+    for name in ("hidden", "checkpoint_fractions"):
+        if name in overrides:
+            overrides[name] = tuple(overrides[name])
+    return PPOConfig(**overrides).validate()
+
+
+class Transition(NamedTuple):
+    """One step of one data stream; every field has leading axes [T, S] in a rollout."""
+
+    obs: jax.Array
+    action: jax.Array
+    log_prob: jax.Array
+    value: jax.Array
+    reward: jax.Array
+    done: jax.Array  # the game reached its horizon on this step (truncation)
+    bootstrap: jax.Array  # value of the state reached on a done step (0 elsewhere)
+
+
+def gae(tr: Transition, last_value: jax.Array, gamma: float, lam: float) -> tuple[jax.Array, jax.Array]:
+    """Generalised advantage estimation over [T, S]; a done step bootstraps with ``tr.bootstrap`` and stops
+    the advantage from flowing across the episode boundary. Returns (advantages, value targets)."""
+
+    def back(carry, t):
+        next_adv, next_value = carry
+        value_after = jnp.where(t.done, t.bootstrap, next_value)
+        delta = t.reward + gamma * value_after - t.value
+        adv = delta + gamma * lam * jnp.where(t.done, 0.0, next_adv)
+        return (adv, t.value), adv
+
+    _, adv = jax.lax.scan(back, (jnp.zeros_like(last_value), last_value), tr, reverse=True)
+    return adv, adv + tr.value
+
+
+def ppo_loss(params, apply_fn, batch: Transition, adv: jax.Array, targets: jax.Array, config: PPOConfig):
+    """Clipped surrogate + clipped value loss - entropy bonus; returns (loss, metrics)."""
+    dist, value = apply_fn(params, batch.obs)
+    log_prob = dist.log_prob(batch.action)
+    ratio = jnp.exp(log_prob - batch.log_prob)
+    adv_n = (adv - adv.mean()) / (adv.std() + 1e-8)
+    pg = -jnp.minimum(ratio * adv_n, jnp.clip(ratio, 1 - config.clip_eps, 1 + config.clip_eps) * adv_n).mean()
+    v_clipped = batch.value + jnp.clip(value - batch.value, -config.clip_eps, config.clip_eps)
+    v_loss = 0.5 * jnp.maximum((value - targets) ** 2, (v_clipped - targets) ** 2).mean()
+    entropy = dist.entropy().mean()
+    loss = pg + config.vf_coef * v_loss - config.ent_coef * entropy
+    return loss, {"policy_loss": pg, "value_loss": v_loss, "entropy": entropy,
+                  "approx_kl": ((ratio - 1) - jnp.log(ratio)).mean()}
+
+
+@struct.dataclass
+class TrainState:
+    params: Any
+    opt_state: Any
+    env_state: Any
+    obs: jax.Array
+    key: jax.Array
+    update: jax.Array  # int32: updates done
+
+
+def shaping_factor(env_steps: jax.Array, horizon: int) -> jax.Array:
+    if horizon <= 0:
+        return jnp.float32(0.0)
+    return jnp.maximum(1.0 - env_steps.astype(jnp.float32) / horizon, 0.0)
+
+
+def make_optimizer(config: PPOConfig) -> optax.GradientTransformation:
+    total = config.num_updates * config.update_epochs * config.num_minibatches
+    lr = optax.linear_schedule(config.lr, 0.0, total) if config.anneal_lr else config.lr
+    return optax.chain(optax.clip_by_global_norm(config.max_grad_norm), optax.adam(lr, eps=1e-5))
+
+
+def make_train(config: PPOConfig) -> tuple[Callable, Callable, Callable]:
+    """Self-play PPO. Returns ``(init, train_chunk, network)``:
+
+    * ``init(key) -> TrainState``
+    * ``train_chunk(state, num_updates) -> (state, metrics, checkpoints)``: run ``num_updates`` updates
+      (static), metrics with a leading update axis; ``checkpoints`` = the params after each update listed in
+      ``config.checkpoint_updates`` that falls in this chunk (stacked, with a ``mask`` of which were filled).
+    * the flax module (``network.apply(params, obs) -> (distribution, value)``).
+
+    ``jax.vmap`` over keys/states gives independent seeds with identical compiled code.
+    """
+    config = config.validate()
+    env = Overcooked(obs=config.obs)
+    env_params = make_params(config.layout, config.rules, horizon=config.horizon)
+    network = make_network(config.network, hidden=config.hidden)
+    tx = make_optimizer(config)
+    n, s = config.num_envs, config.num_envs * 2
+    ckpt_updates = jnp.asarray(config.checkpoint_updates, jnp.int32)
+
+    def apply_fn(params, obs):
+        return network.apply(params, obs)
+
+    def init(key):
+        k_net, k_env, key = jax.random.split(key, 3)
+        obs, env_state = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(k_env, n), env_params)
+        params = network.init(k_net, obs[0, 0][None])
+        return TrainState(params=params, opt_state=tx.init(params), env_state=env_state, obs=obs, key=key,
+                          update=jnp.int32(0))
+
+    def rollout(ts: TrainState):
+        f = shaping_factor(ts.update * config.steps_per_update, config.shaping_horizon)
+
+        def step(carry, _):
+            env_state, obs, key = carry
+            key, k_act, k_env = jax.random.split(key, 3)
+            flat = obs.reshape((s,) + obs.shape[2:])
+            dist, value = apply_fn(ts.params, flat)
+            action = dist.sample(seed=k_act)
+            log_prob = dist.log_prob(action)
+            nxt_obs, env_state, _, done, info = jax.vmap(env.step, in_axes=(0, 0, 0, None))(
+                jax.random.split(k_env, n), env_state, action.reshape(n, 2), env_params)
+            sparse = jnp.sum(info.sparse_by_player, axis=-1, keepdims=True)  # team reward, both seats
+            shaped = info.shaped_by_player
+            if config.team_shaping:
+                shaped = jnp.broadcast_to(jnp.sum(shaped, axis=-1, keepdims=True), shaped.shape)
+            reward = jnp.broadcast_to(sparse, (n, 2)) + f * shaped
+            done2 = jnp.broadcast_to(done[:, None], (n, 2))
+
+            def final_values(_):
+                final_obs = jax.vmap(env.final_observation, in_axes=(0, None))(info, env_params)
+                return apply_fn(ts.params, final_obs.reshape((s,) + final_obs.shape[2:]))[1]
+
+            bootstrap = jax.lax.cond(jnp.any(done), final_values, lambda _: jnp.zeros((s,)), None)
+            tr = Transition(obs=flat, action=action, log_prob=log_prob, value=value, reward=reward.reshape(s),
+                            done=done2.reshape(s), bootstrap=jnp.where(done2.reshape(s), bootstrap, 0.0))
+            stats = {"sparse": jnp.sum(info.sparse_by_player), "shaped": jnp.sum(info.shaped_by_player),
+                     "episodes": jnp.sum(done), "episode_return": jnp.sum(jnp.where(done, info.final_state.sparse_return, 0.0))}
+            return (env_state, nxt_obs, key), (tr, stats)
+
+        (env_state, obs, key), (traj, stats) = jax.lax.scan(
+            step, (ts.env_state, ts.obs, ts.key), None, length=config.rollout_len)
+        last_value = apply_fn(ts.params, obs.reshape((s,) + obs.shape[2:]))[1]
+        return ts.replace(env_state=env_state, obs=obs, key=key), traj, last_value, stats, f
+
+    def update_step(ts: TrainState, _):
+        ts, traj, last_value, stats, f = rollout(ts)
+        adv, targets = gae(traj, last_value, config.gamma, config.gae_lambda)
+        batch_size = config.rollout_len * s
+        flat = jax.tree.map(lambda x: x.reshape((batch_size,) + x.shape[2:]), (traj, adv, targets))
+
+        def epoch(carry, key):
+            params, opt_state = carry
+            perm = jax.random.permutation(key, batch_size)
+            mbs = jax.tree.map(lambda x: x[perm].reshape((config.num_minibatches, -1) + x.shape[1:]), flat)
+
+            def minibatch(carry, mb):
+                params, opt_state = carry
+                tr, a, t = mb
+                (_, m), grads = jax.value_and_grad(ppo_loss, has_aux=True)(params, apply_fn, tr, a, t, config)
+                upd, opt_state = tx.update(grads, opt_state, params)
+                return (optax.apply_updates(params, upd), opt_state), m
+
+            (params, opt_state), m = jax.lax.scan(minibatch, (params, opt_state), mbs)
+            return (params, opt_state), m
+
+        key, k_epochs = jax.random.split(ts.key)
+        (params, opt_state), losses = jax.lax.scan(
+            epoch, (ts.params, ts.opt_state), jax.random.split(k_epochs, config.update_epochs))
+        ts = ts.replace(params=params, opt_state=opt_state, key=key, update=ts.update + 1)
+        episodes = jnp.maximum(stats["episodes"].sum(), 1)
+        metrics = {
+            "env_steps": ts.update * config.steps_per_update,
+            "episode_return": stats["episode_return"].sum() / episodes,
+            "episodes": stats["episodes"].sum(),
+            "sparse_per_game": stats["sparse"].sum() * config.horizon / config.steps_per_update,
+            "shaped_per_game": stats["shaped"].sum() * config.horizon / config.steps_per_update,
+            "shaping_factor": f,
+            **jax.tree.map(jnp.mean, losses),
+        }
+        return ts, (metrics, params)
+
+    def train_chunk(ts: TrainState, num_updates: int):
+        start = ts.update
+        ts, (metrics, params_seq) = jax.lax.scan(update_step, ts, None, length=num_updates)
+        # keep only the params at checkpoint updates that fall in this chunk
+        idx = ckpt_updates - start
+        inside = (idx >= 0) & (idx < num_updates)
+        ckpts = jax.tree.map(lambda p: p[jnp.clip(idx, 0, num_updates - 1)], params_seq)
+        return ts, metrics, {"params": ckpts, "mask": inside, "update": ckpt_updates}
+
+    return init, train_chunk, network
