@@ -91,7 +91,7 @@ def bench_jaxcook(layout: str, n: int, t: int, repeats: int, obs: str):
             return (key, state, obs, cs + jnp.sum(reward).astype(jnp.int32)), None
 
         (key, state, obs, cs), _ = jax.lax.scan(body, (key, state, obs, jnp.int32(0)), None, length=t)
-        return cs, obs
+        return cs, obs, state  # the final state too: its event counters must be computed every step
 
     compile_s, run_s, _ = _time(rollout, (key, state, obs0, params), repeats)
     return {"compile_s": compile_s, "steps_per_s": n * t / run_s}
@@ -151,7 +151,7 @@ def main(argv=None) -> int:
     p.add_argument("--layouts", default="cramped_room,counter_circuit")
     p.add_argument("--n-envs", default="1,64,1024,4096,16384")
     p.add_argument("--steps", type=int, default=128, help="scan length T per timed call (capped by --max-env-steps)")
-    p.add_argument("--max-env-steps", type=int, default=1 << 18, help="cap on N*T per call (the obs buffer is N*T*2*W*H*26 bytes)")
+    p.add_argument("--max-env-steps", type=int, default=1 << 18, help="cap on N*T per call")
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--obs", default="lossless26", help="jaxcook observation (the peers always use lossless 26)")
     p.add_argument("--reference-steps", type=int, default=3000)

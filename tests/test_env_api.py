@@ -73,6 +73,9 @@ def test_autoreset_resets_only_finished_envs_and_keeps_final_state():
     np.testing.assert_array_equal(np.asarray(nxt.pos[2]), np.asarray(params.layout.start_pos))
     final_obs = jax.vmap(env.final_observation, in_axes=(0, None))(info, params)
     assert final_obs.shape == obs.shape
+    fresh_obs, fresh = env.reset(KEY, params)
+    np.testing.assert_array_equal(np.asarray(obs[2]), np.asarray(fresh_obs))
+    assert int(nxt.event_counts[2].sum()) == 0 and float(nxt.sparse_return[2]) == 0.0
 
 
 def test_step_compiles_once():
@@ -99,30 +102,52 @@ def test_dtypes_are_stable_through_cond():
     chex.assert_trees_all_equal_dtypes(out, s1)
 
 
-def test_mixed_layout_batch_equals_each_layout_alone():
-    batched = make_batched_params(CLASSIC_LAYOUTS, rules=["2019", "interact", "2019", "interact", "2019"])
-    env = Overcooked(obs="lossless26")
+@pytest.mark.parametrize("obs", ["lossless26", "lossless20", "featurized96", "featurized62"])
+def test_mixed_layout_batch_equals_each_layout_alone(obs):
+    rules = ["2019", "interact", "2019", "interact", "2019"]
+    batched = make_batched_params(CLASSIC_LAYOUTS, rules=rules, horizon=60)
+    env = Overcooked(obs=obs)
     rng = np.random.default_rng(0)
-    actions = jnp.asarray(rng.integers(0, 6, (40, len(CLASSIC_LAYOUTS), 2)), jnp.int32)
+    actions = jnp.asarray(rng.integers(0, 6, (70, len(CLASSIC_LAYOUTS), 2)), jnp.int32)  # crosses the horizon
 
     def roll(params, acts):
         _, s = env.reset(KEY, params)
 
         def body(s, a):
-            obs, s, r, d, info = env.step(KEY, s, a, params)
-            return s, (obs, r, s.pos)
+            obs_, s, r, d, info = env.step(KEY, s, a, params)
+            return s, (obs_, r, s.pos, d)
 
         return jax.lax.scan(body, s, acts)[1]
 
-    obs_b, r_b, pos_b = jax.jit(jax.vmap(roll, in_axes=(0, 1)))(batched, actions)
-    for i, (name, rules) in enumerate(zip(CLASSIC_LAYOUTS, ["2019", "interact", "2019", "interact", "2019"])):
-        single = make_params(name, rules)
-        obs_s, r_s, pos_s = jax.jit(roll)(single, actions[:, i])
-        w, h = (int(v) for v in single.layout.size)
-        np.testing.assert_array_equal(np.asarray(obs_b[i])[:, :, :w, :h], np.asarray(obs_s))
-        assert not np.asarray(obs_b[i])[:, :, w:, :, :].any() and not np.asarray(obs_b[i])[:, :, :, h:, :].any()
+    obs_b, r_b, pos_b, d_b = jax.jit(jax.vmap(roll, in_axes=(0, 1)))(batched, actions)
+    for i, (name, rule) in enumerate(zip(CLASSIC_LAYOUTS, rules)):
+        single = make_params(name, rule, horizon=60)
+        obs_s, r_s, pos_s, d_s = jax.jit(roll)(single, actions[:, i])
+        got = np.asarray(obs_b[i])
+        if obs.startswith("lossless"):
+            w, h = (int(v) for v in single.layout.size)
+            np.testing.assert_array_equal(got[:, :, :w, :h], np.asarray(obs_s))
+            assert not got[:, :, w:].any() and not got[:, :, :, h:].any()  # padding is 0 in every channel
+        else:
+            np.testing.assert_array_equal(got, np.asarray(obs_s))
         np.testing.assert_array_equal(np.asarray(r_b[i]), np.asarray(r_s))
         np.testing.assert_array_equal(np.asarray(pos_b[i]), np.asarray(pos_s))
+        assert np.asarray(d_s).sum() == 1
+
+
+def test_batched_params_need_one_rule_set_per_layout():
+    with pytest.raises(ValueError, match="2 rule sets for 5 layouts"):
+        make_batched_params(CLASSIC_LAYOUTS, rules=["2019", "interact"])
+
+
+def test_out_of_range_actions_inside_jit_are_stay():
+    params = make_params("cramped_room")
+    s0 = reset_state(KEY, params)
+    step = jax.jit(transition)
+    for bad in (-1, 6, 99):
+        s1, _ = step(s0, jnp.array([bad, bad], jnp.int32), params)
+        s_stay, _ = step(s0, jnp.array([4, 4], jnp.int32), params)
+        jax.tree.map(np.testing.assert_array_equal, s1, s_stay)
 
 
 def test_random_start_option():
@@ -252,6 +277,9 @@ def _good_dict():
         (lambda d: d["objects"].append({"name": "soup", "position": (2, 0), "state": ["onion", 5, 0]}), "0..3 items"),
         (lambda d: d["objects"].extend([{"name": "dish", "position": (0, 0)}] * 2), "two objects"),
         (lambda d: d["objects"].append({"name": "soup", "position": (2, 0)}), "neither 'state'"),
+        (lambda d: d["objects"].append({"name": "soup", "position": (2, 0), "_ingredients": [{"name": "onion"}],
+                                        "cooking_tick": 300}), "cooking_tick 300 outside"),
+        (lambda d: d.update(timestep=-3), "timestep must be"),
     ],
 )
 def test_malformed_state_dicts_name_the_problem(mutate, message):

@@ -5,6 +5,8 @@ orientations, held objects, every object and soup), sparse and shaped rewards pe
 and the 26-channel lossless observation must be identical at every step.
 """
 
+import zlib
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -69,7 +71,7 @@ def test_step_by_step_parity(layout, rules):
     params = make_params(layout, rules)
     mdp = reference_mdp(layout, rules)
     terrain = np.asarray(params.layout.terrain)
-    rng = np.random.default_rng(hash((layout, rules)) % 2**32)
+    rng = np.random.default_rng(zlib.crc32(f"{layout}/{rules}".encode()))
     # random joint actions with INTERACT over-represented, then the scripted cook with some noise
     random_actions = np.where(rng.random((STEPS, 2)) < 0.3, 5, rng.integers(0, 6, (STEPS, 2)))
     scripted = _scripted_actions(params, STEPS, seed=1, epsilon=0.25)

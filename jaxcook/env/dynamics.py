@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxcook.env.layouts import DIRECTIONS, Tile
-from jaxcook.env.types import GRID_DTYPE, NUM_EVENTS, Action, EnvParams, Event, Obj, Rules, State, StepInfo
+from jaxcook.env.types import GRID_DTYPE, NUM_ACTIONS, NUM_EVENTS, Action, EnvParams, Event, Obj, Rules, State, StepInfo
 
 _DIRS = jnp.asarray(DIRECTIONS)  # int32 [4, 2]
 _MOVE_DELTA = jnp.concatenate([_DIRS, jnp.zeros((2, 2), jnp.int32)])  # per action, STAY/INTERACT = 0
@@ -243,8 +243,13 @@ def _cook(state: State, params: EnvParams) -> State:
 
 
 def transition(state: State, actions: jax.Array, params: EnvParams) -> tuple[State, StepInfo]:
-    """One joint step, without reset. ``actions``: int32 [2] (player 0, player 1)."""
+    """One joint step, without reset. ``actions``: int32 [2] (player 0, player 1).
+
+    Concrete out-of-range actions are rejected by ``Overcooked.step`` before tracing; inside a jitted caller
+    values cannot be checked, so any action outside 0..5 is taken as STAY (never as a wrapped index).
+    """
     actions = actions.astype(jnp.int32)
+    actions = jnp.where((actions >= 0) & (actions < NUM_ACTIONS), actions, jnp.int32(Action.STAY))
     pots0 = _pot_summary(state, params)
     state, sp0, sh0, ev0 = _interact(state, 0, actions[0], params, pots0)
     state, sp1, sh1, ev1 = _interact(state, 1, actions[1], params, pots0)

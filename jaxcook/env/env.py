@@ -12,7 +12,8 @@ constants), so ``jax.vmap`` over params mixes layouts and constants in one compi
 ``step`` resets finished games itself (only those: the reset state is a few constant arrays, and the
 observation is computed once, on the state that is returned); ``step_env`` is the bare transition.
 ``reward`` is the team's sparse reward of the step; per-player sparse and shaped rewards and the event log
-are in ``info``. ``done`` is True on the step that reaches the horizon (the game never ends early), and
+are in ``info``. ``done`` is True on the step that reaches the horizon: always a *truncation* (the game never
+terminates early, so there is no separate terminated flag), and
 ``info.final_state`` holds the pre-reset state of that step (``final_observation`` turns it into an
 observation, for bootstrapping; unused, it costs nothing under jit).
 """
@@ -21,7 +22,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-from typing import Callable, Sequence
+from typing import Callable, ClassVar, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -80,6 +81,8 @@ def make_batched_params(layouts: Sequence[str | Layout], rules: str | Sequence[s
     built = [lay if isinstance(lay, Layout) else build_layout(lay) for lay in layouts]
     stacked = stack_layouts(built)
     rule_list = [rules] * len(built) if isinstance(rules, str) else list(rules)
+    if len(rule_list) != len(built):
+        raise ValueError(f"got {len(rule_list)} rule sets for {len(built)} layouts; give one, or one per layout")
     per = [make_params(jax.tree.map(lambda x, i=i: x[i], stacked), r, **overrides) for i, r in enumerate(rule_list)]
     return jax.tree.map(lambda *xs: jnp.stack(xs), *per)
 
@@ -109,15 +112,17 @@ class Overcooked:
     """Static environment choices; methods are pure functions of (key, state, actions, params)."""
 
     obs: str = "lossless26"
-    obs_dtype: type = jnp.int8
-    random_start: bool = False  # draw start positions and orientations at random (reference: fixed cells)
+    obs_dtype: type = jnp.int8  # small integers in every encoding (featurized deltas are within +-W)
+    # draw start cells (distinct floor cells) and orientations at random; the reference's own option draws
+    # cells only (both face north); off by default: the fixed start cells of the layout
+    random_start: bool = False
+
+    num_agents: ClassVar[int] = 2
+    num_actions: ClassVar[int] = NUM_ACTIONS
 
     def __post_init__(self):
         if self.obs not in OBSERVATIONS:
             raise ValueError(f"unknown observation {self.obs!r}; choose from {sorted(OBSERVATIONS)}")
-
-    num_agents: int = 2
-    num_actions: int = NUM_ACTIONS
 
     def observe(self, state: State, params: EnvParams) -> jax.Array:
         """Observations of both players, stacked on a leading axis of size 2."""

@@ -66,7 +66,7 @@ def _soup_fields(obj: Mapping, what: str, cook_time: int) -> tuple[int, int, int
         if t < 0:
             raise StateDictError(f"{what}: negative cook ticks {t}")
         # the reference: cooking_tick = -1 if time == 0 else time; finished (time >= 20) -> cook_time
-        tick = -1 if t == 0 else (cook_time if t >= 20 else t)
+        tick = -1 if t == 0 else (cook_time if t >= 20 else min(t, cook_time))
         return (n, 0, tick) if soup_type == "onion" else (0, n, tick)
     if "_ingredients" in obj:
         names = [ing.get("name") if isinstance(ing, Mapping) else ing for ing in obj["_ingredients"]]
@@ -76,6 +76,8 @@ def _soup_fields(obj: Mapping, what: str, cook_time: int) -> tuple[int, int, int
         if len(names) > 3:
             raise StateDictError(f"{what}: a soup holds at most 3 items, got {len(names)}")
         tick = int(obj.get("cooking_tick", obj.get("_cooking_tick", -1)))
+        if not -1 <= tick <= cook_time:
+            raise StateDictError(f"{what}: cooking_tick {tick} outside -1..cook_time ({cook_time})")
         return names.count("onion"), names.count("tomato"), tick
     raise StateDictError(f"{what}: soup has neither 'state' (2019) nor '_ingredients' (current)")
 
@@ -162,8 +164,15 @@ def state_arrays_from_dict(d: Mapping, terrain: np.ndarray, cook_time: int = 20)
         soup_onions=s_on,
         soup_tomatoes=s_to,
         soup_tick=s_tk,
-        time=np.int32(d.get("timestep", 0) or 0),
+        time=np.int32(_timestep(d)),
     )
+
+
+def _timestep(d: Mapping) -> int:
+    t = d.get("timestep", 0) or 0
+    if not isinstance(t, (int, np.integer)) or not 0 <= t < 2**31:
+        raise StateDictError(f"timestep must be a non-negative int, got {t!r}")
+    return int(t)
 
 
 def state_from_arrays(fields: Mapping[str, np.ndarray]) -> State:

@@ -106,7 +106,7 @@ def _decode_cell(v: int):
 def _row26(pc: int, cell: int, urgent: int) -> dict[str, int]:
     """Channel values (current encoding) of one cell code for the observing player."""
     tile, kind, on, to, pot = _decode_cell(cell)
-    row = _player_row(pc) | {"urgency": urgent} | _tile_row(tile)
+    row = _player_row(pc) | {"urgency": urgent * int(tile != Tile.PAD)} | _tile_row(tile)
     if kind in _LOOSE_CHANNEL:
         row[_LOOSE_CHANNEL[kind]] = 1
     elif kind == "soup" and pot is None:  # on a counter or in someone's hands: a finished soup

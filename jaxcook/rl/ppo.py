@@ -67,10 +67,10 @@ class PPOConfig:
         n = self.num_updates
         return tuple(sorted({min(n - 1, max(0, int(round(f * n)) - 1)) for f in self.checkpoint_fractions}))
 
-    def validate(self) -> "PPOConfig":
+    def validate(self, self_play: bool = True) -> "PPOConfig":
         if self.num_envs < 1 or self.rollout_len < 1:
             raise ValueError("num_envs and rollout_len must be >= 1")
-        streams = self.num_envs * 2
+        streams = self.num_envs * (2 if self_play else 1)
         if (streams * self.rollout_len) % self.num_minibatches:
             raise ValueError(
                 f"num_minibatches={self.num_minibatches} must divide the batch of {streams * self.rollout_len} samples"
@@ -96,6 +96,25 @@ def ppo_config(**overrides) -> PPOConfig:
         if name in overrides:
             overrides[name] = tuple(overrides[name])
     return PPOConfig(**overrides).validate()
+
+
+@dataclasses.dataclass(frozen=True)
+class PartnerSpec:
+    """The static half of a partner population: its network and the observation it reads.
+
+    The data half is the population's params, stacked along a leading axis of size ``size``; a partner is
+    the pure policy ``(params, obs, key) -> action``. Envs are split into ``size`` equal groups and each
+    episode a random permutation assigns partners to groups, so every env meets a uniformly drawn partner per
+    episode while each partner's forward pass stays one batched call (``num_envs % size == 0``).
+    """
+
+    network: Any
+    obs: str
+    size: int
+
+    def act(self, params, obs, key):
+        dist, _ = self.network.apply(params, obs)
+        return dist.sample(seed=key)
 
 
 class Transition(NamedTuple):
@@ -148,6 +167,13 @@ class TrainState:
     obs: jax.Array
     key: jax.Array
     update: jax.Array  # int32: updates done
+    seat: jax.Array  # int32 [N]: the learner's seat per env (partner play; 0 in self-play)
+    partner_perm: jax.Array  # int32 [P]: partner of each env group this episode (partner play)
+
+
+def _permutation(key: jax.Array, size: int) -> jax.Array:
+    """A uniform random permutation of 0..size-1 (argsort of uniforms: no data-dependent loop)."""
+    return jnp.argsort(jax.random.uniform(key, (size,))).astype(jnp.int32)
 
 
 def shaping_factor(env_steps: jax.Array, horizon: int) -> jax.Array:
@@ -162,24 +188,31 @@ def make_optimizer(config: PPOConfig) -> optax.GradientTransformation:
     return optax.chain(optax.clip_by_global_norm(config.max_grad_norm), optax.adam(lr, eps=1e-5))
 
 
-def make_train(config: PPOConfig) -> tuple[Callable, Callable, Callable]:
-    """Self-play PPO. Returns ``(init, train_chunk, network)``:
+def make_train(config: PPOConfig, partner: PartnerSpec | None = None) -> tuple[Callable, Callable, Callable]:
+    """PPO in self-play (``partner=None``) or against a frozen partner population. Returns
+    ``(init, train_chunk, network)``:
 
     * ``init(key) -> TrainState``
-    * ``train_chunk(state, num_updates) -> (state, metrics, checkpoints)``: run ``num_updates`` updates
-      (static), metrics with a leading update axis; ``checkpoints`` = the params after each update listed in
-      ``config.checkpoint_updates`` that falls in this chunk (stacked, with a ``mask`` of which were filled).
+    * ``train_chunk(state, num_updates, partner_params=None) -> (state, metrics, checkpoints)``: run
+      ``num_updates`` updates (static); metrics have a leading update axis; ``checkpoints`` holds the params
+      after each update of ``config.checkpoint_updates`` that falls in this chunk (``mask`` says which).
     * the flax module (``network.apply(params, obs) -> (distribution, value)``).
 
     ``jax.vmap`` over keys/states gives independent seeds with identical compiled code.
     """
-    config = config.validate()
+    self_play = partner is None
+    config = config.validate(self_play)
     env = Overcooked(obs=config.obs)
     env_params = make_params(config.layout, config.rules, horizon=config.horizon)
     network = make_network(config.network, hidden=config.hidden)
     tx = make_optimizer(config)
-    n, s = config.num_envs, config.num_envs * 2
+    n = config.num_envs
+    s = n * 2 if self_play else n
     ckpt_updates = jnp.asarray(config.checkpoint_updates, jnp.int32)
+    if partner is not None:
+        if n % partner.size:
+            raise ValueError(f"num_envs={n} must be a multiple of the partner population size {partner.size}")
+        partner_obs_fn = Overcooked(obs=partner.obs).observe
 
     def apply_fn(params, obs):
         return network.apply(params, obs)
@@ -188,46 +221,80 @@ def make_train(config: PPOConfig) -> tuple[Callable, Callable, Callable]:
         k_net, k_env, key = jax.random.split(key, 3)
         obs, env_state = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(k_env, n), env_params)
         params = network.init(k_net, obs[0, 0][None])
+        k_seat, k_perm, key = jax.random.split(key, 3)
+        if partner is None:
+            seat, perm = jnp.zeros((n,), jnp.int32), jnp.zeros((1,), jnp.int32)
+        else:
+            seat = jax.random.randint(k_seat, (n,), 0, 2, dtype=jnp.int32)
+            perm = _permutation(k_perm, partner.size)
         return TrainState(params=params, opt_state=tx.init(params), env_state=env_state, obs=obs, key=key,
-                          update=jnp.int32(0))
+                          update=jnp.int32(0), seat=seat, partner_perm=perm)
 
-    def rollout(ts: TrainState):
+    def learner_view(obs, seat):
+        """[N, 2, ...] -> the learner's streams: both seats (self-play) or its seat per env."""
+        if self_play:
+            return obs.reshape((s,) + obs.shape[2:])
+        return jnp.take_along_axis(obs, seat.reshape((n, 1) + (1,) * (obs.ndim - 2)), axis=1)[:, 0]
+
+    def partner_actions(partner_params, env_state, seat, perm, key):
+        pobs = jax.vmap(partner_obs_fn, in_axes=(0, None))(env_state, env_params)  # [N, 2, ...]
+        pobs = jnp.take_along_axis(pobs, (1 - seat).reshape((n, 1) + (1,) * (pobs.ndim - 2)), axis=1)[:, 0]
+        groups = pobs.reshape((partner.size, n // partner.size) + pobs.shape[1:])
+        group_params = jax.tree.map(lambda p: p[perm], partner_params)
+        keys = jax.random.split(key, partner.size)
+        return jax.vmap(partner.act)(group_params, groups, keys).reshape(n)
+
+    def rollout(ts: TrainState, partner_params):
         f = shaping_factor(ts.update * config.steps_per_update, config.shaping_horizon)
 
         def step(carry, _):
-            env_state, obs, key = carry
-            key, k_act, k_env = jax.random.split(key, 3)
-            flat = obs.reshape((s,) + obs.shape[2:])
+            env_state, obs, key, seat, perm = carry
+            key, k_act, k_env, k_partner, k_seat, k_perm = jax.random.split(key, 6)
+            flat = learner_view(obs, seat)
             dist, value = apply_fn(ts.params, flat)
             action = dist.sample(seed=k_act)
             log_prob = dist.log_prob(action)
+            if self_play:
+                joint = action.reshape(n, 2)
+            else:
+                other = partner_actions(partner_params, env_state, seat, perm, k_partner)
+                joint = jnp.where(seat[:, None] == 0, jnp.stack([action, other], -1), jnp.stack([other, action], -1))
             nxt_obs, env_state, _, done, info = jax.vmap(env.step, in_axes=(0, 0, 0, None))(
-                jax.random.split(k_env, n), env_state, action.reshape(n, 2), env_params)
-            sparse = jnp.sum(info.sparse_by_player, axis=-1, keepdims=True)  # team reward, both seats
-            shaped = info.shaped_by_player
+                jax.random.split(k_env, n), env_state, joint.astype(jnp.int32), env_params)
+            sparse = jnp.sum(info.sparse_by_player, axis=-1)  # the team's reward
+            shaped_seats = info.shaped_by_player  # [N, 2]
             if config.team_shaping:
-                shaped = jnp.broadcast_to(jnp.sum(shaped, axis=-1, keepdims=True), shaped.shape)
-            reward = jnp.broadcast_to(sparse, (n, 2)) + f * shaped
-            done2 = jnp.broadcast_to(done[:, None], (n, 2))
+                shaped_seats = jnp.broadcast_to(jnp.sum(shaped_seats, -1, keepdims=True), (n, 2))
+            if self_play:
+                reward = (sparse[:, None] + f * shaped_seats).reshape(s)
+                done_s = jnp.repeat(done, 2)
+            else:
+                reward = sparse + f * jnp.take_along_axis(shaped_seats, seat[:, None], axis=1)[:, 0]
+                done_s = done
 
             def final_values(_):
                 final_obs = jax.vmap(env.final_observation, in_axes=(0, None))(info, env_params)
-                return apply_fn(ts.params, final_obs.reshape((s,) + final_obs.shape[2:]))[1]
+                return apply_fn(ts.params, learner_view(final_obs, seat))[1]
 
             bootstrap = jax.lax.cond(jnp.any(done), final_values, lambda _: jnp.zeros((s,)), None)
-            tr = Transition(obs=flat, action=action, log_prob=log_prob, value=value, reward=reward.reshape(s),
-                            done=done2.reshape(s), bootstrap=jnp.where(done2.reshape(s), bootstrap, 0.0))
+            tr = Transition(obs=flat, action=action, log_prob=log_prob, value=value, reward=reward,
+                            done=done_s, bootstrap=jnp.where(done_s, bootstrap, 0.0))
+            if not self_play:  # a new episode: a new seat per env and a new partner per group
+                seat = jnp.where(done, jax.random.randint(k_seat, (n,), 0, 2, dtype=jnp.int32), seat)
+                perm = jnp.where(jnp.any(done), _permutation(k_perm, partner.size), perm)
             stats = {"sparse": jnp.sum(info.sparse_by_player), "shaped": jnp.sum(info.shaped_by_player),
-                     "episodes": jnp.sum(done), "episode_return": jnp.sum(jnp.where(done, info.final_state.sparse_return, 0.0))}
-            return (env_state, nxt_obs, key), (tr, stats)
+                     "episodes": jnp.sum(done),
+                     "episode_return": jnp.sum(jnp.where(done, info.final_state.sparse_return, 0.0))}
+            return (env_state, nxt_obs, key, seat, perm), (tr, stats)
 
-        (env_state, obs, key), (traj, stats) = jax.lax.scan(
-            step, (ts.env_state, ts.obs, ts.key), None, length=config.rollout_len)
-        last_value = apply_fn(ts.params, obs.reshape((s,) + obs.shape[2:]))[1]
-        return ts.replace(env_state=env_state, obs=obs, key=key), traj, last_value, stats, f
+        carry0 = (ts.env_state, ts.obs, ts.key, ts.seat, ts.partner_perm)
+        (env_state, obs, key, seat, perm), (traj, stats) = jax.lax.scan(step, carry0, None, length=config.rollout_len)
+        last_value = apply_fn(ts.params, learner_view(obs, seat))[1]
+        ts = ts.replace(env_state=env_state, obs=obs, key=key, seat=seat, partner_perm=perm)
+        return ts, traj, last_value, stats, f
 
-    def update_step(ts: TrainState, _):
-        ts, traj, last_value, stats, f = rollout(ts)
+    def update_step(ts: TrainState, partner_params):
+        ts, traj, last_value, stats, f = rollout(ts, partner_params)
         adv, targets = gae(traj, last_value, config.gamma, config.gae_lambda)
         batch_size = config.rollout_len * s
         flat = jax.tree.map(lambda x: x.reshape((batch_size,) + x.shape[2:]), (traj, adv, targets))
@@ -263,9 +330,12 @@ def make_train(config: PPOConfig) -> tuple[Callable, Callable, Callable]:
         }
         return ts, (metrics, params)
 
-    def train_chunk(ts: TrainState, num_updates: int):
+    def train_chunk(ts: TrainState, num_updates: int, partner_params=None):
+        if (partner_params is None) != self_play:
+            raise ValueError("partner_params are required with a partner population, and only then")
         start = ts.update
-        ts, (metrics, params_seq) = jax.lax.scan(update_step, ts, None, length=num_updates)
+        ts, (metrics, params_seq) = jax.lax.scan(lambda t, _: update_step(t, partner_params), ts, None,
+                                                 length=num_updates)
         # keep only the params at checkpoint updates that fall in this chunk
         idx = ckpt_updates - start
         inside = (idx >= 0) & (idx < num_updates)

@@ -1,0 +1,1 @@
+"""Evaluation: games between policies, cross-play tables, statistics and plots."""

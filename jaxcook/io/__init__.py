@@ -1,0 +1,1 @@
+"""Checkpoints with metadata, run directories, resume."""

@@ -1,0 +1,25 @@
+"""Train self-play PPO agents (one per seed, vmapped together) on one layout; resumable.
+
+    python train/selfplay.py --layout cramped_room --seeds 5 --run-dir runs/sp_cramped
+"""
+
+import argparse
+
+from jaxcook.rl.cli import add_ppo_args, config_from_args, print_summary
+from jaxcook.rl.runs import train_population
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--seeds", type=int, default=1, help="number of seeds (0..N-1) (default: %(default)s)")
+    p.add_argument("--run-dir", default=None, help="run directory (default: runs/selfplay_<layout>)")
+    add_ppo_args(p)
+    args = p.parse_args(argv)
+    config = config_from_args(args)
+    run_dir = args.run_dir or f"runs/selfplay_{config.layout}"
+    result = train_population(config, range(args.seeds), run_dir, chunk_updates=args.chunk_updates)
+    print_summary(result, run_dir)
+
+
+if __name__ == "__main__":
+    main()
