@@ -11,13 +11,15 @@ from jaxcook.rl.runs import train_population
 
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--seeds", type=int, default=1, help="number of seeds (0..N-1) (default: %(default)s)")
+    p.add_argument("--seeds", type=int, default=1, help="number of seeds (default: %(default)s)")
+    p.add_argument("--seed-offset", type=int, default=0, help="first seed (default: %(default)s)")
     p.add_argument("--run-dir", default=None, help="run directory (default: runs/selfplay_<layout>)")
     add_ppo_args(p)
     args = p.parse_args(argv)
     config = config_from_args(args)
     run_dir = args.run_dir or f"runs/selfplay_{config.layout}"
-    result = train_population(config, range(args.seeds), run_dir, chunk_updates=args.chunk_updates)
+    seeds = range(args.seed_offset, args.seed_offset + args.seeds)
+    result = train_population(config, seeds, run_dir, chunk_updates=args.chunk_updates)
     print_summary(result, run_dir)
 
 

@@ -11,6 +11,14 @@ import jax.numpy as jnp
 
 from jaxcook.env.types import NUM_ACTIONS
 
+# Initialisers without LAPACK: orthogonal init runs a QR custom call, and on CPU jaxlib's LAPACK kernels share
+# OpenBLAS with scipy; several of them run concurrently by XLA (e.g. inside a vmap over seeds) can deadlock.
+_HIDDEN = nn.initializers.variance_scaling(2.0, "fan_avg", "truncated_normal")
+
+
+def _head(scale: float):
+    return nn.initializers.variance_scaling(scale**2, "fan_in", "truncated_normal")
+
 
 class CNNActorCritic(nn.Module):
     """Carroll et al. 2019's PPO network: conv 5x5 'same', conv 3x3 'same', conv 3x3 'valid' (25 filters
@@ -34,8 +42,8 @@ class CNNActorCritic(nn.Module):
         x = x.reshape((x.shape[0], -1))
         for width in self.hidden:
             x = act(nn.Dense(width)(x))
-        logits = nn.Dense(self.num_actions, kernel_init=nn.initializers.orthogonal(0.01))(x)
-        value = nn.Dense(1, kernel_init=nn.initializers.orthogonal(1.0))(x)[..., 0]
+        logits = nn.Dense(self.num_actions, kernel_init=_head(0.01))(x)
+        value = nn.Dense(1, kernel_init=_head(1.0))(x)[..., 0]
         return distrax.Categorical(logits=logits.reshape(batch + (self.num_actions,))), value.reshape(batch)
 
 
@@ -50,10 +58,10 @@ class MLPActorCritic(nn.Module):
         x = obs.astype(jnp.float32)
         pi, v = x, x
         for width in self.hidden:
-            pi = nn.tanh(nn.Dense(width, kernel_init=nn.initializers.orthogonal(jnp.sqrt(2)))(pi))
-            v = nn.tanh(nn.Dense(width, kernel_init=nn.initializers.orthogonal(jnp.sqrt(2)))(v))
-        logits = nn.Dense(self.num_actions, kernel_init=nn.initializers.orthogonal(0.01))(pi)
-        value = nn.Dense(1, kernel_init=nn.initializers.orthogonal(1.0))(v)[..., 0]
+            pi = nn.tanh(nn.Dense(width, kernel_init=_HIDDEN)(pi))
+            v = nn.tanh(nn.Dense(width, kernel_init=_HIDDEN)(v))
+        logits = nn.Dense(self.num_actions, kernel_init=_head(0.01))(pi)
+        value = nn.Dense(1, kernel_init=_head(1.0))(v)[..., 0]
         return distrax.Categorical(logits=logits), value
 
 

@@ -15,6 +15,7 @@ Self-play: the learner plays both seats (two data streams per game). Partner pla
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Any, Callable, NamedTuple
 
 import jax
@@ -35,9 +36,9 @@ class PPOConfig:
     obs: str = "featurized96"
     network: str = "mlp"  # "mlp" (featurized vectors) or "cnn" (lossless grids)
     hidden: tuple[int, ...] = (128, 128)
-    num_envs: int = 64
+    num_envs: int = 32
     rollout_len: int = 400
-    total_env_steps: int = 3_000_000
+    total_env_steps: int = 2_000_000
     update_epochs: int = 4
     num_minibatches: int = 8
     lr: float = 1e-3
@@ -48,10 +49,11 @@ class PPOConfig:
     ent_coef: float = 0.01
     vf_coef: float = 0.5
     max_grad_norm: float = 0.5
-    shaping_horizon: int = 1_500_000  # env steps over which the shaped-reward factor falls from 1 to 0
+    shaping_horizon: int = 1_000_000  # env steps over which the shaped-reward factor falls from 1 to 0
     team_shaping: bool = True  # each seat gets both players' shaped reward (2019) or only its own
     checkpoint_fractions: tuple[float, ...] = (0.25, 0.5, 0.75, 1.0)
     horizon: int = 400
+    cook_time: int = 20
 
     @property
     def steps_per_update(self) -> int:
@@ -65,7 +67,7 @@ class PPOConfig:
     def checkpoint_updates(self) -> tuple[int, ...]:
         """Update indices (0-based) after which a checkpoint is kept; the last one is the final update."""
         n = self.num_updates
-        return tuple(sorted({min(n - 1, max(0, int(round(f * n)) - 1)) for f in self.checkpoint_fractions}))
+        return tuple(sorted({min(n - 1, max(0, math.ceil(f * n - 1e-9) - 1)) for f in self.checkpoint_fractions}))
 
     def validate(self, self_play: bool = True) -> "PPOConfig":
         if self.num_envs < 1 or self.rollout_len < 1:
@@ -203,7 +205,7 @@ def make_train(config: PPOConfig, partner: PartnerSpec | None = None) -> tuple[C
     self_play = partner is None
     config = config.validate(self_play)
     env = Overcooked(obs=config.obs)
-    env_params = make_params(config.layout, config.rules, horizon=config.horizon)
+    env_params = make_params(config.layout, config.rules, horizon=config.horizon, cook_time=config.cook_time)
     network = make_network(config.network, hidden=config.hidden)
     tx = make_optimizer(config)
     n = config.num_envs

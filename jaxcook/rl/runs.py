@@ -117,7 +117,7 @@ def train_population(
         log(f"resuming {run_dir} at update {done}/{config.num_updates}")
     done = int(np.asarray(ts.update)[0])
     env = Overcooked(obs=config.obs)
-    env_params = make_params(config.layout, config.rules, horizon=config.horizon)
+    env_params = make_params(config.layout, config.rules, horizon=config.horizon, cook_time=config.cook_time)
     eval_fn = jax.jit(jax.vmap(lambda p, k: play_games(env, env_params, network, p, network, p, k, eval_games, 0,
                                                        horizon=config.horizon)))
     ckpt_paths, t0 = {}, time.time()

@@ -1,0 +1,237 @@
+"""PPO pieces against hand-computed values, the time-limit bootstrap, checkpoints, runs, and a tiny training run."""
+
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxcook.io.checkpoints import CheckpointError, load_checkpoint, read_metadata, save_checkpoint
+from jaxcook.rl.networks import make_network
+from jaxcook.rl.ppo import PartnerSpec, Transition, gae, make_train, ppo_config, ppo_loss, shaping_factor
+from jaxcook.rl.runs import RunError, train_population
+
+
+def _tr(rewards, values, dones, bootstrap):
+    t = len(rewards)
+    z = jnp.zeros((t, 1))
+    return Transition(obs=z, action=z, log_prob=z, value=jnp.asarray(values, jnp.float32)[:, None],
+                      reward=jnp.asarray(rewards, jnp.float32)[:, None], done=jnp.asarray(dones)[:, None],
+                      bootstrap=jnp.asarray(bootstrap, jnp.float32)[:, None])
+
+
+def test_gae_matches_hand_computation():
+    g, lam = 0.9, 0.8
+    r, v = [1.0, 0.0, 2.0], [0.5, 0.4, 0.3]
+    last = 0.2
+    adv, targets = gae(_tr(r, v, [False, False, False], [0, 0, 0]), jnp.array([last]), g, lam)
+    d2 = 2.0 + g * last - 0.3
+    d1 = 0.0 + g * 0.3 - 0.4
+    d0 = 1.0 + g * 0.4 - 0.5
+    a2, a1 = d2, d1 + g * lam * d2
+    a0 = d0 + g * lam * a1
+    np.testing.assert_allclose(np.asarray(adv)[:, 0], [a0, a1, a2], rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(targets)[:, 0], np.array([a0, a1, a2]) + np.array(v), rtol=1e-6)
+
+
+def test_time_limit_bootstraps_with_the_final_state_value():
+    g, lam = 0.99, 0.95
+    # step 1 ends an episode by the horizon: its target uses V(final state) = 7, not the next episode's value
+    adv, _ = gae(_tr([0.0, 1.0, 0.0], [0.0, 0.0, 100.0], [False, True, False], [0.0, 7.0, 0.0]),
+                 jnp.array([0.0]), g, lam)
+    assert np.isclose(float(adv[1, 0]), 1.0 + g * 7.0)
+    # and nothing from the next episode (value 100) leaks back across the boundary
+    assert np.isclose(float(adv[0, 0]), g * 0.0 + g * lam * float(adv[1, 0]))
+
+
+def test_ppo_loss_terms_by_hand():
+    cfg = ppo_config(clip_eps=0.2, vf_coef=0.5, ent_coef=0.01)
+    logits = jnp.log(jnp.array([[0.5, 0.5, 1e-9, 1e-9, 1e-9, 1e-9]]))
+    import distrax
+
+    def apply_fn(params, obs):
+        return distrax.Categorical(logits=jnp.repeat(logits, obs.shape[0], 0) + params), jnp.full((obs.shape[0],), 1.0)
+
+    batch = Transition(obs=jnp.zeros((2, 1)), action=jnp.array([0, 1]), log_prob=jnp.log(jnp.array([0.25, 0.5])),
+                       value=jnp.array([0.5, 0.5]), reward=jnp.zeros(2), done=jnp.zeros(2, bool), bootstrap=jnp.zeros(2))
+    adv = jnp.array([1.0, -1.0])
+    targets = jnp.array([2.0, 0.0])
+    loss, m = ppo_loss(jnp.float32(0.0), apply_fn, batch, adv, targets, cfg)
+    # ratios: 0.5/0.25 = 2 (clipped to 1.2 for a positive advantage), 0.5/0.5 = 1; normalised advantages +-1/sqrt(1)...
+    an = (adv - adv.mean()) / (adv.std() + 1e-8)
+    pg = -np.mean([min(2.0 * an[0], 1.2 * an[0]), min(1.0 * an[1], 1.0 * an[1])])
+    # values: 1.0 vs old 0.5 -> clipped to 0.7; losses max((1-2)^2, (0.7-2)^2)=1.69 and max(1, 0.49)=1
+    v = 0.5 * np.mean([1.69, 1.0])
+    np.testing.assert_allclose(float(m["policy_loss"]), pg, rtol=1e-5)
+    np.testing.assert_allclose(float(m["value_loss"]), v, rtol=1e-5)
+    np.testing.assert_allclose(float(loss), pg + 0.5 * v - 0.01 * float(m["entropy"]), rtol=1e-5)
+
+
+def test_shaping_anneals_linearly_to_zero():
+    assert float(shaping_factor(jnp.int32(0), 100)) == 1.0
+    assert np.isclose(float(shaping_factor(jnp.int32(25), 100)), 0.75)
+    assert float(shaping_factor(jnp.int32(400), 100)) == 0.0
+
+
+def test_config_errors_name_the_key():
+    with pytest.raises(ValueError, match="unknown PPO config key"):
+        ppo_config(learning_rate=3e-4)
+    with pytest.raises(ValueError, match="must divide"):
+        ppo_config(num_envs=3, rollout_len=5, num_minibatches=4)
+    with pytest.raises(ValueError, match="cnn network takes a lossless"):
+        ppo_config(network="cnn", obs="featurized96")
+
+
+def test_checkpoint_schedule_keeps_the_final_update():
+    cfg = ppo_config(num_envs=4, rollout_len=50, total_env_steps=4 * 50 * 10, num_minibatches=4)
+    assert cfg.num_updates == 10 and cfg.checkpoint_updates == (2, 4, 7, 9)
+
+
+# ---- checkpoints
+
+
+def test_checkpoint_roundtrip_is_exact(tmp_path):
+    net = make_network("mlp", hidden=(8,))
+    params = net.init(jax.random.PRNGKey(0), jnp.zeros((1, 96)))
+    path = save_checkpoint(tmp_path / "a.ckpt", params, {"layout": "cramped_room", "step": 3})
+    back, meta = load_checkpoint(path, template=params, expect={"layout": "cramped_room"})
+    jax.tree.map(np.testing.assert_array_equal, params, back)
+    assert meta["step"] == 3 and read_metadata(path)["layout"] == "cramped_room"
+
+
+def test_checkpoint_errors(tmp_path):
+    net = make_network("mlp", hidden=(8,))
+    params = net.init(jax.random.PRNGKey(0), jnp.zeros((1, 96)))
+    path = save_checkpoint(tmp_path / "a.ckpt", params, {"layout": "cramped_room"})
+    other = make_network("mlp", hidden=(16,)).init(jax.random.PRNGKey(0), jnp.zeros((1, 96)))
+    with pytest.raises(CheckpointError, match="another network"):
+        load_checkpoint(path, template=other)
+    with pytest.raises(CheckpointError, match="layout='cramped_room', expected 'counter_circuit'"):
+        load_checkpoint(path, template=params, expect={"layout": "counter_circuit"})
+    data = path.read_bytes()
+    (tmp_path / "cut.ckpt").write_bytes(data[: len(data) - 10])
+    with pytest.raises(CheckpointError, match="truncated"):
+        load_checkpoint(tmp_path / "cut.ckpt")
+    flipped = bytearray(data)
+    flipped[-5] ^= 0xFF
+    (tmp_path / "bad.ckpt").write_bytes(bytes(flipped))
+    with pytest.raises(CheckpointError, match="corrupt"):
+        load_checkpoint(tmp_path / "bad.ckpt")
+    with pytest.raises(CheckpointError, match="no such checkpoint"):
+        load_checkpoint(tmp_path / "missing.ckpt")
+    assert load_checkpoint(path, template=params)[1]["layout"] == "cramped_room"  # the original is intact
+
+
+# ---- training on a tiny layout (fast): learning, determinism, resume, partners
+
+TINY = ("XXPXX", "O1  S", "XXD2X", "XXXXX")  # onion, pot, dish and window around three cells
+TINY_CFG = dict(layout="\n".join(TINY), num_envs=8, rollout_len=100, horizon=100, total_env_steps=8 * 100 * 60,
+                num_minibatches=4, update_epochs=4, lr=3e-3, shaping_horizon=8 * 100 * 40, hidden=(32, 32),
+                cook_time=3, checkpoint_fractions=(0.5, 1.0))
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    cfg = ppo_config(**TINY_CFG)
+    out = tmp_path_factory.mktemp("tiny")
+    result = train_population(cfg, [0, 1], out, chunk_updates=12, eval_games=8, log=lambda s: None)
+    return cfg, out, result
+
+
+def test_tiny_training_beats_random(tiny_run):
+    from jaxcook.env import make_params
+    from jaxcook.evaluation.play import play_games
+
+    cfg, _, result = tiny_run
+    ret = result.metrics["episode_return"]
+    shaped = result.metrics["shaped_per_game"]
+    assert ret.shape == (2, cfg.num_updates)
+    # the random policy: the untrained network (uniform logits) playing itself
+    env_params = make_params(cfg.layout, horizon=cfg.horizon, cook_time=cfg.cook_time)
+    from jaxcook.env import Overcooked
+
+    net = result.network
+    untrained = net.init(jax.random.PRNGKey(9), jnp.zeros((1, 96), jnp.int8))
+    random_ret = float(play_games(Overcooked(obs=cfg.obs), env_params, net, untrained, net, untrained,
+                                  jax.random.PRNGKey(0), 64, 0, horizon=cfg.horizon).mean())
+    assert random_ret < 2.0
+    # both seeds learn to cook and serve: the late training return is clearly above random and above the start
+    late = ret[:, -10:].mean(axis=1)
+    assert (late >= random_ret + 6.0).all(), ret[:, -10:]
+    assert (late > ret[:, :10].mean(axis=1) + 5.0).all()
+    assert (shaped[:, -10:].mean(axis=1) > shaped[:, :5].mean(axis=1)).all()
+
+
+def test_run_saves_checkpoints_with_metadata(tiny_run):
+    cfg, out, result = tiny_run
+    paths = sorted((out / "population").glob("*.ckpt"))
+    assert [p.name for p in paths] == ["seed0_ckpt0.ckpt", "seed0_ckpt1.ckpt", "seed1_ckpt0.ckpt", "seed1_ckpt1.ckpt"]
+    meta = read_metadata(out / "population" / "seed1_ckpt1.ckpt")
+    assert meta["seed"] == 1 and meta["update"] == cfg.num_updates and meta["layout"] == cfg.layout
+    assert meta["env_steps"] == cfg.total_env_steps and "eval_return_mean" in meta
+    assert (out / "learning_curve.png").exists() and json.loads((out / "run.json").read_text())["seeds"] == [0, 1]
+
+
+def test_resume_into_finished_run_errors_and_keeps_checkpoints(tiny_run):
+    cfg, out, _ = tiny_run
+    before = {p.name: p.read_bytes() for p in (out / "population").glob("*.ckpt")}
+    with pytest.raises(RunError, match="finished run"):
+        train_population(cfg, [0, 1], out, log=lambda s: None)
+    with pytest.raises(RunError, match="another run"):
+        train_population(ppo_config(**{**TINY_CFG, "lr": 1e-4}), [0, 1], out, log=lambda s: None)
+    assert {p.name: p.read_bytes() for p in (out / "population").glob("*.ckpt")} == before
+
+
+def test_interrupted_run_resumes_to_the_same_result(tmp_path, tiny_run):
+    cfg, _, full = tiny_run
+    short = ppo_config(**TINY_CFG)
+    # train 12 of 24 updates, "crash", then resume: identical to the uninterrupted run
+    calls = []
+
+    def log(msg):
+        calls.append(msg)
+        if len(calls) == 1:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        train_population(short, [0, 1], tmp_path, chunk_updates=12, eval_games=8, log=log)
+    resumed = train_population(short, [0, 1], tmp_path, chunk_updates=12, eval_games=8, log=lambda s: None)
+    jax.tree.map(np.testing.assert_array_equal, resumed.params, full.params)
+    np.testing.assert_array_equal(resumed.metrics["episode_return"], full.metrics["episode_return"])
+
+
+def test_partner_play_runs_and_uses_partners(tiny_run):
+    cfg, _, result = tiny_run
+    pop = jax.tree.map(lambda *x: jnp.stack(x), *[result.checkpoints[k] for k in sorted(result.checkpoints)])
+    fcp_cfg = ppo_config(**{**TINY_CFG, "total_env_steps": 8 * 100 * 2})
+    partner = PartnerSpec(network=result.network, obs=cfg.obs, size=4)
+    init, chunk, _ = make_train(fcp_cfg, partner)
+    ts = jax.jit(init)(jax.random.PRNGKey(3))
+    run = jax.jit(chunk, static_argnums=1)
+    ts_trained, m, _ = run(ts, 2, pop)
+    untrained = jax.tree.map(lambda *x: jnp.stack(x), *[result.network.init(jax.random.PRNGKey(i), jnp.zeros((1, 96), jnp.int8))
+                                                       for i in range(4)])
+    _, m_untrained, _ = run(ts, 2, untrained)
+    # the same learner meets trained partners: they cook (shaped reward flows) where untrained ones barely do
+    assert float(m["shaped_per_game"].mean()) > float(m_untrained["shaped_per_game"].mean()) + 3.0
+    ts = ts_trained
+    assert set(np.asarray(ts.seat).tolist()) <= {0, 1} and sorted(np.asarray(ts.partner_perm).tolist()) == [0, 1, 2, 3]
+    with pytest.raises(ValueError, match="partner_params are required"):
+        chunk(ts, 1)
+
+
+def test_crossplay_table_and_files(tiny_run, tmp_path):
+    from jaxcook.evaluation.crossplay import EvalError, checkpoint_paths, crossplay_table, save_results
+
+    _, out, _ = tiny_run
+    paths = checkpoint_paths([out])
+    res = crossplay_table(paths, checkpoint_paths([out], final_only=True), games=4)
+    assert res["mean"].shape == (4, 2) and res["by_seat"].shape == (4, 2, 2)
+    assert np.isfinite(res["mean"]).all() and (res["se"] >= 0).all()
+    # final checkpoints (rows 1 and 3) cook with the final partners at least as well as the half-way ones
+    assert res["mean"][[1, 3]].mean() >= res["mean"][[0, 2]].mean() - 5.0
+    files = save_results(res, tmp_path)
+    assert files["table"].read_text().count("\n") == 5 and files["png"].stat().st_size > 1000
+    with pytest.raises(EvalError, match="no checkpoints"):
+        checkpoint_paths([tmp_path])

@@ -1,0 +1,33 @@
+"""Fictitious co-play: stage 1 trains N self-play seeds and keeps 4 checkpoints each (25/50/75/100% of the
+budget: the partner population); stage 2 trains the FCP agent against that frozen population. Resumable:
+run it again with the same arguments to continue; a finished stage 1 is reused.
+
+    python train/fcp.py --seeds 5                     # cramped_room, runs/fcp_cramped_room
+    python train/fcp.py --seeds 5 --layout counter_circuit --total-env-steps 4000000
+"""
+
+import argparse
+
+from jaxcook.rl.cli import add_ppo_args, config_from_args, print_summary
+from jaxcook.rl.fcp import fcp_stage2_config, run_fcp
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--seeds", type=int, default=5, help="self-play seeds in the population (default: %(default)s)")
+    p.add_argument("--run-dir", default=None, help="run directory (default: runs/fcp_<layout>)")
+    p.add_argument("--fcp-env-steps", type=int, default=3_000_000, help="stage-2 budget (default: %(default)s)")
+    p.add_argument("--fcp-envs", type=int, default=40, help="stage-2 envs, a multiple of the population size")
+    add_ppo_args(p)
+    args = p.parse_args(argv)
+    sp = config_from_args(args)
+    fcp = fcp_stage2_config(sp, args.seeds * len(sp.checkpoint_fractions), num_envs=args.fcp_envs,
+                            total_env_steps=args.fcp_env_steps, checkpoint_fractions=(1.0,))
+    run_dir = args.run_dir or f"runs/fcp_{sp.layout}"
+    stage1, stage2 = run_fcp(sp, fcp, args.seeds, run_dir, chunk_updates=args.chunk_updates)
+    print_summary(stage1, f"{run_dir}/stage1")
+    print_summary(stage2, f"{run_dir}/stage2")
+
+
+if __name__ == "__main__":
+    main()
