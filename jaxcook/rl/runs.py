@@ -20,7 +20,7 @@ import numpy as np
 
 from jaxcook.env import Overcooked, make_params
 from jaxcook.evaluation.play import play_games
-from jaxcook.io.checkpoints import CheckpointError, load_checkpoint, save_checkpoint
+from jaxcook.io.checkpoints import CheckpointError, load_checkpoint, read_metadata, save_checkpoint
 from jaxcook.rl.ppo import PartnerSpec, PPOConfig, make_train, ppo_config
 
 
@@ -30,6 +30,11 @@ class RunError(ValueError):
 
 def config_dict(config: PPOConfig) -> dict:
     return {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(config).items()}
+
+
+def _with_defaults(d: dict) -> dict:
+    """A saved config dict with fields added since it was written filled in at their defaults."""
+    return {**config_dict(PPOConfig()), **d}
 
 
 def config_from_dict(d: dict) -> PPOConfig:
@@ -92,6 +97,7 @@ def train_population(
     run_file = run_dir / "run.json"
     if run_file.exists():
         old = json.loads(run_file.read_text())
+        old["config"] = _with_defaults(old.get("config", {}))
         if old != meta:
             diff = sorted(k for k in set(old["config"]) | set(meta["config"]) if old["config"].get(k) != meta["config"].get(k))
             raise RunError(f"{run_dir} holds another run (config differs in {diff or ['seeds/kind']}); "
@@ -107,7 +113,10 @@ def train_population(
     state_file = run_dir / "train_state.ckpt"
     metrics_file = run_dir / "metrics.ckpt"
     if state_file.exists():
-        ts, _ = load_checkpoint(state_file, template=ts, expect={"config": meta["config"], "seeds": seeds})
+        saved = read_metadata(state_file)
+        if _with_defaults(saved.get("config", {})) != meta["config"] or saved.get("seeds") != seeds:
+            raise RunError(f"{state_file}: saved training state is for another config or seeds")
+        ts, _ = load_checkpoint(state_file, template=ts)
         done = int(np.asarray(ts.update)[0])
         if metrics_file.exists():  # written before the state: may be one chunk ahead after an interrupt
             metrics = {k: np.asarray(v)[:, :done] for k, v in load_checkpoint(metrics_file)[0].items()}
