@@ -99,3 +99,35 @@ def test_scripted_rollouts_cover_the_soup_cycle():
     for event in ["onion_pickup", "potting_onion", "dish_pickup", "useful_dish_pickup", "soup_pickup",
                   "soup_delivery", "onion_drop", "dish_drop"]:
         assert counts[event] > 0, f"no {event} in the scripted parity rollouts"
+
+
+TOMATO_GRIDS = {
+    "tomato_cramped": ("XXPXX", "T  2O", "X1  X", "XDXSX"),
+    "tomato_two_pots": ("XXPPXXX", "T  2  O", "X1    X", "XDXXSXX"),
+}
+
+
+@pytest.mark.parametrize("rules", ["2019", "interact"])
+@pytest.mark.parametrize("name", sorted(TOMATO_GRIDS))
+def test_parity_with_tomatoes(name, rules):
+    """Tomato pickups, mixed soups, catastrophic/useless potting and zero-value deliveries, against the
+    reference on custom grids (scored, as in jaxcook, with the single 3-onion order)."""
+    from overcooked.mdp.overcooked_mdp import OvercookedGridworld
+
+    grid = TOMATO_GRIDS[name]
+    mdp = OvercookedGridworld.from_grid(
+        list(grid),
+        params_to_overwrite={"old_dynamics": rules == "2019",
+                             "start_all_orders": [{"ingredients": ["onion", "onion", "onion"]}]},
+    )
+    params = make_params(grid, rules)
+    terrain = np.asarray(params.layout.terrain)
+    rng = np.random.default_rng(zlib.crc32(f"{name}/{rules}".encode()))
+    actions = np.where(rng.random((STEPS, 2)) < 0.35, 5, rng.integers(0, 6, (STEPS, 2)))
+    ref = rollout_reference(mdp, actions, terrain, with_obs=True)
+    ours = _jaxcook_rollout(params, actions)
+    assert _first_mismatch(ours, ref) == {}
+    from overcooked.mdp.overcooked_mdp import EVENT_TYPES
+
+    counts = dict(zip(EVENT_TYPES, ref["events"].sum(axis=(0, 1))))
+    assert counts["potting_tomato"] > 0 and counts["catastrophic_tomato_potting"] + counts["useless_tomato_potting"] > 0
