@@ -22,6 +22,7 @@ from jaxcook.env import Overcooked, make_params
 from jaxcook.evaluation.play import play_games
 from jaxcook.io.checkpoints import CheckpointError, load_checkpoint, read_metadata, save_checkpoint
 from jaxcook.rl.ppo import PartnerSpec, PPOConfig, make_train, ppo_config
+from jaxcook.rl.sharding import replicate, shard_train_state
 
 
 class RunError(ValueError):
@@ -89,6 +90,7 @@ def train_population(
     log: Callable[[str], None] = print,
     title: str = "self-play PPO",
     kind: str = "selfplay",
+    shard: bool = True,
 ) -> RunResult:
     """Train one PPO learner per seed (vmapped together), resuming from ``run_dir`` if it holds this run."""
     run_dir = Path(run_dir)
@@ -124,6 +126,11 @@ def train_population(
             raise RunError(f"{run_dir} is a finished run ({done}/{config.num_updates} updates); its checkpoints "
                            "are in population/. Use a new --run-dir to train again")
         log(f"resuming {run_dir} at update {done}/{config.num_updates}")
+    if shard:
+        ts, how = shard_train_state(ts, len(seeds), config.num_envs)
+        partner_params = replicate(partner_params)
+        if how != "none":
+            log(f"sharding over {len(jax.devices())} devices by {how}")
     done = int(np.asarray(ts.update)[0])
     env = Overcooked(obs=config.obs)
     env_params = make_params(config.layout, config.rules, horizon=config.horizon, cook_time=config.cook_time)
