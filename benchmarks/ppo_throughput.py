@@ -1,0 +1,64 @@
+"""End-to-end PPO training throughput and time to a sparse return of 200 on cramped_room.
+
+    python benchmarks/ppo_throughput.py              # 1 seed, default PPOConfig, stops at return >= 200
+    python benchmarks/ppo_throughput.py --seeds 5    # the population, vmapped
+
+Compile time is reported apart; env-steps/s counts every env step of every seed after compilation (one env
+step = one joint transition; self-play learns from both seats). JaxMARL's IPPO baseline
+(``baselines/IPPO/ippo_ff_overcooked.py``) is not part of the jaxmarl package on PyPI, so it is not measured
+here.
+"""
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxcook.rl.ppo import ppo_config, make_train
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--seeds", type=int, default=1)
+    p.add_argument("--layout", default="cramped_room")
+    p.add_argument("--target", type=float, default=200.0, help="training return to reach (all seeds)")
+    p.add_argument("--chunk-updates", type=int, default=5)
+    p.add_argument("--out", default="benchmarks/results/ppo_throughput.json")
+    args = p.parse_args(argv)
+    cfg = ppo_config(layout=args.layout)
+    init, chunk, _ = make_train(cfg)
+    keys = jnp.stack([jax.random.PRNGKey(s) for s in range(args.seeds)])
+    t0 = time.perf_counter()
+    ts = jax.jit(jax.vmap(init))(keys)
+    step = jax.jit(jax.vmap(chunk, in_axes=(0, None, None)), static_argnums=1).lower(ts, args.chunk_updates, None).compile()
+    compile_s = time.perf_counter() - t0
+    train_s, done, reached = 0.0, 0, None
+    history = []
+    while done < cfg.num_updates:
+        t1 = time.perf_counter()
+        ts, m, _ = step(ts, None)
+        ret = np.asarray(m["episode_return"])[:, -1]
+        train_s += time.perf_counter() - t1
+        done += args.chunk_updates
+        history.append((done * cfg.steps_per_update, float(ret.min()), train_s))
+        print(f"update {done:4d} env steps/seed {done * cfg.steps_per_update:>9,d} min return {ret.min():6.1f} "
+              f"({train_s:6.1f}s)", flush=True)
+        if reached is None and ret.min() >= args.target:
+            reached = {"env_steps_per_seed": done * cfg.steps_per_update, "train_s": train_s,
+                       "wall_s_with_compile": train_s + compile_s}
+            break
+    rate = done * cfg.steps_per_update * args.seeds / train_s
+    result = {"seeds": args.seeds, "layout": args.layout, "compile_s": compile_s, "env_steps_per_s": rate,
+              "reached_target": reached, "target": args.target, "history": history,
+              "devices": [str(d) for d in jax.devices()], "jax": jax.__version__}
+    print(json.dumps({k: v for k, v in result.items() if k != "history"}))
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(json.dumps(result, indent=1))
+
+
+if __name__ == "__main__":
+    main()
