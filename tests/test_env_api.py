@@ -203,7 +203,6 @@ def test_unknown_names_raise():
 
 
 def test_state_dict_roundtrip_both_formats():
-    env = Overcooked()
     params = make_params("asymmetric_advantages")
     from jaxcook.agents.scripted import scripted_joint_action
 
