@@ -145,7 +145,6 @@ def _interact(state: State, i: int, action: jax.Array, params: EnvParams, pots0)
 
     held_is = lambda code: held == code  # noqa: E731
     o_is = lambda code: o == code  # noqa: E731
-    ev = jnp.zeros((NUM_EVENTS,), bool)
     updates = {
         Event.ONION_PICKUP: (pick & o_is(Obj.ONION)) | onion_disp,
         Event.USEFUL_ONION_PICKUP: ((pick & o_is(Obj.ONION)) | onion_disp) & ingredient_pickup_useful,
@@ -173,8 +172,7 @@ def _interact(state: State, i: int, action: jax.Array, params: EnvParams, pots0)
         Event.USELESS_TOMATO_POTTING: add_tomato & useless,
         Event.SOUP_DELIVERY: deliver,
     }
-    for event, value in updates.items():
-        ev = ev.at[int(event)].set(value)
+    ev = jnp.stack([updates[event] for event in Event])  # reference order; one stack, not 25 scatters
 
     shaped = (
         jnp.where(potting, params.onion_in_pot_reward, 0.0)
