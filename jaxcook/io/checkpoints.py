@@ -10,6 +10,7 @@ and any metadata the caller expects (``expect={"layout": "cramped_room"}``).
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
@@ -59,7 +60,7 @@ def save_checkpoint(path: str | Path, tree: Any, metadata: Mapping[str, Any] | N
             os.fsync(f.fileno())
         os.replace(tmp, path)
     except BaseException:
-        with __import__("contextlib").suppress(FileNotFoundError):
+        with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
         raise
     return path
@@ -104,7 +105,7 @@ def load_checkpoint(path: str | Path, template: Any = None, expect: Mapping[str,
     meta = header["metadata"]
     for key, want in (expect or {}).items():
         got = meta.get(key)
-        if _jsonable_eq(got, want) is False:
+        if not _jsonable_eq(got, want):
             raise CheckpointError(f"{path}: checkpoint is for {key}={got!r}, expected {want!r}")
     state = serialization.msgpack_restore(payload)
     if template is None:

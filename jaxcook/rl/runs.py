@@ -21,7 +21,7 @@ import numpy as np
 from jaxcook.env import Overcooked, make_params
 from jaxcook.evaluation.play import play_games
 from jaxcook.io.checkpoints import CheckpointError, load_checkpoint, read_metadata, save_checkpoint
-from jaxcook.rl.ppo import PartnerSpec, PPOConfig, make_train, ppo_config
+from jaxcook.rl.ppo import PartnerSpec, PPOConfig, make_train
 from jaxcook.rl.sharding import replicate, shard_train_state
 
 
@@ -36,10 +36,6 @@ def config_dict(config: PPOConfig) -> dict:
 def _with_defaults(d: dict) -> dict:
     """A saved config dict with fields added since it was written filled in at their defaults."""
     return {**config_dict(PPOConfig()), **d}
-
-
-def config_from_dict(d: dict) -> PPOConfig:
-    return ppo_config(**d)
 
 
 @dataclasses.dataclass
