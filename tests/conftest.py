@@ -22,3 +22,18 @@ def human_data_path(split: str) -> Path:
     if not path.exists():
         pytest.skip(f"human data not found at {path} (expected ../shared/human_data beside the project)")
     return path
+
+
+@pytest.fixture(scope="session")
+def human_cache(tmp_path_factory):
+    """A fresh cache directory shared by the session: the first load parses, later loads hit the cache."""
+    return tmp_path_factory.mktemp("human_cache")
+
+
+@pytest.fixture(scope="session")
+def human_data(human_cache):
+    """Both published splits, loaded (and cached) once per session: {"train": HumanData, "test": HumanData}."""
+    from jaxcook.human.data import load_human_data
+
+    human_data_path("train")  # skips when the data is absent
+    return {split: load_human_data(split, data_dir=HUMAN_DATA, cache_dir=human_cache) for split in ("train", "test")}

@@ -8,14 +8,14 @@ import pytest
 from conftest import human_data_path
 from jaxcook.env import make_params, transition
 from jaxcook.env.interop import state_from_arrays
-from jaxcook.human.data import HumanDataError, load_transitions, parse_joint_action
+from jaxcook.human.data import HumanDataError, load_human_data, load_transitions, parse_joint_action
 
 FIELDS = ("pos", "dir", "held", "held_soup", "obj", "soup_onions", "soup_tomatoes", "soup_tick")
 
 
 @pytest.fixture(scope="module")
-def human_transitions():
-    return {split: load_transitions(human_data_path(split)) for split in ("train", "test")}
+def human_transitions(human_data):
+    return {split: data.layouts for split, data in human_data.items()}
 
 
 def _mismatches(tr, rules):
@@ -66,5 +66,92 @@ def test_malformed_row_names_trial_and_row(tmp_path):
     df.loc[bad_index, "state"] = "{'players': [{'position': [0, 0], 'orientation': [0, -1]}], 'objects': {}}"
     path = tmp_path / "broken.pickle"
     df.to_pickle(path)
-    with pytest.raises(HumanDataError, match=rf"trial \(.*worker .*\), row {bad_index}: bad state"):
+    with pytest.raises(HumanDataError, match=rf"trial \(.*worker .*\), step \d+ \(row {bad_index}\): bad state"):
         load_transitions(path)
+
+
+def _one_trial_frame():
+    import pandas as pd
+
+    df = pd.read_pickle(human_data_path("test"))
+    first = df[(df.layout_name == df.layout_name.iloc[0]) & (df.workerid_num == df.workerid_num.iloc[0])]
+    return first.iloc[:40].copy()
+
+
+@pytest.mark.parametrize("column, value, message", [
+    ("joint_action", "[[0, 0], 'JUMP']", "bad joint_action"),
+    ("reward", float("nan"), "reward is not finite"),
+    ("cur_gameloop", -3.0, "cur_gameloop must be a non-negative integer"),
+    ("layout", "['XXX', 'X1X', 'X2X', 'XXX']", "is not layout"),
+])
+def test_bad_rows_name_the_problem(tmp_path, column, value, message):
+    df = _one_trial_frame()
+    df[column] = df[column].astype(object)
+    df.loc[df.index[5] if column != "layout" else df.index[0], column] = value
+    path = tmp_path / "broken.pickle"
+    df.to_pickle(path)
+    with pytest.raises(HumanDataError, match=message):
+        load_transitions(path)
+
+
+def test_unknown_layout_name_and_missing_column(tmp_path):
+    df = _one_trial_frame()
+    df["layout_name"] = "kitchen_nightmare"
+    df.to_pickle(tmp_path / "renamed.pickle")
+    with pytest.raises(HumanDataError, match="unknown layout name 'kitchen_nightmare'"):
+        load_transitions(tmp_path / "renamed.pickle")
+    df.drop(columns=["joint_action"]).to_pickle(tmp_path / "cut.pickle")
+    with pytest.raises(HumanDataError, match=r"missing column\(s\) \['joint_action'\]"):
+        load_transitions(tmp_path / "cut.pickle")
+
+
+def test_split_counts_order_and_trial_slices(human_data):
+    train, test = human_data["train"], human_data["test"]
+    assert (train.num_trials, test.num_trials) == (39, 37)
+    assert train.num_rows + test.num_rows == 91102
+    for data in (train, test):
+        assert data.report["skipped"] == {} and data.report["rows"] == data.num_rows
+        for tr in data:
+            for tid, sl in tr.trial_slices().items():
+                assert (tr.trial[sl] == tid).all()
+                assert (np.diff(tr.step[sl]) > 0).all()  # sorted by step within a trial
+                # consecutive rows chain: the next row starts where this one ended
+                nxt = {k: v[sl] for k, v in tr.next_states.items()}
+                cur = {k: v[sl] for k, v in tr.states.items()}
+                chained = np.all(nxt["pos"][:-1] == cur["pos"][1:], axis=(1, 2))
+                assert chained.mean() > 0.99
+    # both naming schemes reach the same layout; counter_circuit trials start at (6,3) and (1,3)
+    assert train["random3"] is train["counter_circuit"]
+    cc = train["counter_circuit"]
+    first_rows = [sl.start for sl in cc.trial_slices().values()]
+    assert (cc.states["pos"][first_rows] == np.array([[6, 3], [1, 3]])).all()
+
+
+def test_cache_round_trip_is_exact_and_needs_no_parse(human_data, human_cache, monkeypatch):
+    import jaxcook.human.data as hd
+
+    monkeypatch.setattr(hd, "read_pickle", lambda path: pytest.fail("the cache should be used"))
+    again = load_human_data("test", data_dir=human_data_path("test").parent, cache_dir=human_cache)
+    assert again.report["from_cache"]
+    ref = human_data["test"]
+    for name, tr in ref.layouts.items():
+        got = again[name]
+        for k in tr.states:
+            np.testing.assert_array_equal(got.states[k], tr.states[k])
+            np.testing.assert_array_equal(got.next_states[k], tr.next_states[k])
+        for k in ("actions", "rewards", "trial", "step", "row"):
+            np.testing.assert_array_equal(getattr(got, k), getattr(tr, k))
+
+
+def test_corrupt_cache_is_rebuilt_with_a_warning(tmp_path, human_data, human_cache):
+    import shutil
+
+    src = next(human_cache.glob("test-*.npz"))
+    shutil.copy(src, tmp_path / src.name)
+    (tmp_path / src.name).write_bytes(src.read_bytes()[:1000])  # truncated
+    with pytest.warns(UserWarning, match="ignoring unreadable human-data cache"):
+        again = load_human_data("test", data_dir=human_data_path("test").parent, cache_dir=tmp_path)
+    assert again.num_rows == human_data["test"].num_rows
+    assert not again.report["from_cache"]
+    with pytest.raises(ValueError, match="unknown split 'validation'"):
+        load_human_data("validation")
