@@ -205,7 +205,7 @@ def test_partner_play_runs_and_uses_partners(tiny_run):
     cfg, _, result = tiny_run
     pop = jax.tree.map(lambda *x: jnp.stack(x), *[result.checkpoints[k] for k in sorted(result.checkpoints)])
     fcp_cfg = ppo_config(**{**TINY_CFG, "total_env_steps": 8 * 100 * 2})
-    partner = PartnerSpec(network=result.network, obs=cfg.obs, size=4)
+    partner = PartnerSpec.of_network(result.network, cfg.obs, 4)
     init, chunk, _ = make_train(fcp_cfg, partner)
     ts = jax.jit(init)(jax.random.PRNGKey(3))
     run = jax.jit(chunk, static_argnums=1)

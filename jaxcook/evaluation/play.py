@@ -1,8 +1,9 @@
-"""Games between two policies, vmapped: the sparse return of every game, for any seating.
+"""Games between two policies (:mod:`jaxcook.agents.policy`), vmapped over games, for either seating.
 
-A policy here is ``(network, params)`` with ``network.apply(params, obs) -> (distribution, value)``;
-actions are sampled (as in the 2019 evaluations). ``play_games`` is pure and jit-able; ``cross_play``
-vmaps it over every (agent, partner) pair of two stacked populations of the same network.
+``play`` is pure and jit-able and returns the batch of final states, so callers read the sparse return and
+the per-player event counters (objects placed, onions potted, soups plated and delivered, ...) of every game.
+Actions are sampled, as in the 2019 evaluations. ``play_games`` / ``cross_play`` are the network-vs-network
+shorthands used for self-play populations.
 """
 
 from __future__ import annotations
@@ -10,30 +11,57 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from jaxcook.agents.policy import NetworkPolicy, Policy
 from jaxcook.env import EnvParams, Overcooked
+from jaxcook.env.types import State
+
+
+def _observers(*policies: Policy) -> dict:
+    return {p.obs: Overcooked(obs=p.obs).observe for p in policies if p.obs is not None}
+
+
+def play(params: EnvParams, policy_a: Policy, params_a, policy_b: Policy, params_b, key, num_games: int,
+         seat_a: int, horizon: int = 400) -> State:
+    """The final states of ``num_games`` games of ``horizon`` steps with A in seat ``seat_a`` (static 0/1)."""
+    n = num_games
+    observe = _observers(policy_a, policy_b)
+    env = Overcooked()
+    seats_a = jnp.full((n,), seat_a, jnp.int32)
+    seats_b = 1 - seats_a
+
+    def body(carry, _):
+        state, ca, cb, key = carry
+        key, ka, kb = jax.random.split(key, 3)
+        obs = {name: jax.vmap(fn, in_axes=(0, None))(state, params) for name, fn in observe.items()}
+        oa = obs[policy_a.obs][:, seat_a] if policy_a.obs is not None else None
+        ob = obs[policy_b.obs][:, 1 - seat_a] if policy_b.obs is not None else None
+        act_a, ca = policy_a.act(params_a, oa, state, seats_a, ca, ka, params)
+        act_b, cb = policy_b.act(params_b, ob, state, seats_b, cb, kb, params)
+        joint = jnp.stack([act_a, act_b], -1) if seat_a == 0 else jnp.stack([act_b, act_a], -1)
+        state, _ = jax.vmap(env.step_env, in_axes=(0, 0, None))(state, joint.astype(jnp.int32), params)
+        return (state, ca, cb, key), None
+
+    key, k0 = jax.random.split(key)
+    _, state = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(k0, n), params)
+    carry = (state, policy_a.init_carry(n), policy_b.init_carry(n), key)
+    (state, _, _, _), _ = jax.lax.scan(body, carry, None, length=horizon)
+    return state
 
 
 def play_games(env: Overcooked, params: EnvParams, net_a, params_a, net_b, params_b, key, num_games: int,
                seat_a: int, obs_b: Overcooked | None = None, horizon: int = 400) -> jax.Array:
-    """float32 [num_games]: sparse return of ``num_games`` games of ``horizon`` steps, A in seat ``seat_a``."""
-    obs_b = obs_b or env
-    n = num_games
+    """float32 [num_games]: sparse return of games between two networks reading ``env.obs`` (B: ``obs_b``)."""
+    pa = NetworkPolicy(net_a, env.obs)
+    pb = NetworkPolicy(net_b, (obs_b or env).obs)
+    return play(params, pa, params_a, pb, params_b, key, num_games, seat_a, horizon).sparse_return
 
-    def body(carry, _):
-        state, key = carry
-        key, ka, kb = jax.random.split(key, 3)
-        obs = jax.vmap(env.observe, in_axes=(0, None))(state, params)
-        ob = obs if obs_b is env else jax.vmap(obs_b.observe, in_axes=(0, None))(state, params)
-        act_a = net_a.apply(params_a, obs[:, seat_a])[0].sample(seed=ka)
-        act_b = net_b.apply(params_b, ob[:, 1 - seat_a])[0].sample(seed=kb)
-        joint = jnp.stack([act_a, act_b], -1) if seat_a == 0 else jnp.stack([act_b, act_a], -1)
-        state, _ = jax.vmap(env.step_env, in_axes=(0, 0, None))(state, joint.astype(jnp.int32), params)
-        return (state, key), None
 
-    key, k0 = jax.random.split(key)
-    _, state = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(k0, n), params)
-    (state, _), _ = jax.lax.scan(body, (state, key), None, length=horizon)
-    return state.sparse_return
+def play_both_seats(params: EnvParams, policy_a: Policy, params_a, policy_b: Policy, params_b, key,
+                    num_games: int, horizon: int = 400) -> jax.Array:
+    """float32 [2, num_games]: sparse returns with A in seat 0, then with A in seat 1."""
+    k0, k1 = jax.random.split(key)
+    return jnp.stack([play(params, policy_a, params_a, policy_b, params_b, k0, num_games, 0, horizon).sparse_return,
+                      play(params, policy_a, params_a, policy_b, params_b, k1, num_games, 1, horizon).sparse_return])
 
 
 def cross_play(env: Overcooked, params: EnvParams, net, agents, partners, key, num_games: int,
@@ -42,10 +70,10 @@ def cross_play(env: Overcooked, params: EnvParams, net, agents, partners, key, n
 
     ``agents`` and ``partners`` are params stacked along a leading axis (populations of ``net``).
     """
+    policy = NetworkPolicy(net, env.obs)
+
     def one(pa, pb, k):
-        k0, k1 = jax.random.split(k)
-        return jnp.stack([play_games(env, params, net, pa, net, pb, k0, num_games, 0, horizon=horizon),
-                          play_games(env, params, net, pa, net, pb, k1, num_games, 1, horizon=horizon)])
+        return play_both_seats(params, policy, pa, policy, pb, k, num_games, horizon)
 
     a = jax.tree.leaves(agents)[0].shape[0]
     p = jax.tree.leaves(partners)[0].shape[0]

@@ -36,7 +36,7 @@ def run_fcp(sp_config: PPOConfig, fcp_config: PPOConfig, seeds: int, run_dir: st
                               allow_finished=True, log=log, title="FCP stage 1: self-play population")
     pop, keys = population_params(stage1)
     log(f"== stage 2: the FCP agent against {len(keys)} frozen partners -> {run_dir}/stage2")
-    partner = PartnerSpec(network=stage1.network, obs=sp_config.obs, size=len(keys))
+    partner = PartnerSpec.of_network(stage1.network, sp_config.obs, len(keys))
     stage2 = train_population(fcp_config, [fcp_seed], run_dir / "stage2", partner=partner, partner_params=pop,
                               chunk_updates=chunk_updates, allow_finished=True, log=log,
                               title="FCP stage 2: agent vs population", kind="fcp")

@@ -65,9 +65,30 @@ class MLPActorCritic(nn.Module):
         return distrax.Categorical(logits=logits), value
 
 
+class BCPolicyNet(nn.Module):
+    """The behaviour-cloning MLP (the reference's: dense layers of 64, ReLU) on featurized vectors.
+
+    Returns ``(distribution, value)`` like the actor-critics, with a zero value, so a BC model drops in
+    wherever a policy network does.
+    """
+
+    hidden: Sequence[int] = (64, 64)
+    num_actions: int = NUM_ACTIONS
+
+    @nn.compact
+    def __call__(self, obs: jax.Array) -> tuple[distrax.Categorical, jax.Array]:
+        x = obs.astype(jnp.float32)
+        for width in self.hidden:
+            x = nn.relu(nn.Dense(width, kernel_init=_HIDDEN)(x))
+        logits = nn.Dense(self.num_actions, kernel_init=_head(1.0))(x)
+        return distrax.Categorical(logits=logits), jnp.zeros(logits.shape[:-1], jnp.float32)
+
+
+NETWORKS = {"cnn": CNNActorCritic, "mlp": MLPActorCritic, "bc": BCPolicyNet}
+
+
 def make_network(name: str, **kwargs) -> nn.Module:
-    if name == "cnn":
-        return CNNActorCritic(**kwargs)
-    if name == "mlp":
-        return MLPActorCritic(**kwargs)
-    raise ValueError(f"unknown network {name!r}; use 'cnn' (lossless grids) or 'mlp' (featurized vectors)")
+    if name not in NETWORKS:
+        raise ValueError(f"unknown network {name!r}; use 'cnn' (lossless grids), 'mlp' (featurized vectors) "
+                         "or 'bc' (a behaviour-cloning MLP)")
+    return NETWORKS[name](**kwargs)

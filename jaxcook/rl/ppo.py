@@ -23,6 +23,7 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
+from jaxcook.agents.policy import NetworkPolicy
 from jaxcook.env import Overcooked, make_params
 from jaxcook.rl.networks import make_network
 
@@ -52,6 +53,9 @@ class PPOConfig:
     shaping_horizon: int = 1_000_000  # env steps over which the shaped-reward factor falls from 1 to 0
     team_shaping: bool = True  # each seat gets both players' shaped reward (2019) or only its own
     checkpoint_fractions: tuple[float, ...] = (0.25, 0.5, 0.75, 1.0)
+    # partner play: (start, end) env steps over which the chance that an episode's partner is the learner
+    # itself falls linearly from 1 to 0 (the 2019 PPO_BC self-play warm-up); (0, 0) = always the partner
+    self_play_mix: tuple[int, int] = (0, 0)
     horizon: int = 400
     cook_time: int = 20
 
@@ -81,6 +85,8 @@ class PPOConfig:
             raise ValueError(f"checkpoint_fractions must be in (0, 1], got {self.checkpoint_fractions}")
         if self.network == "cnn" and not self.obs.startswith("lossless"):
             raise ValueError(f"the cnn network takes a lossless grid observation, not {self.obs!r}")
+        if len(self.self_play_mix) != 2 or not 0 <= self.self_play_mix[0] <= self.self_play_mix[1]:
+            raise ValueError(f"self_play_mix is (start, end) env steps with 0 <= start <= end, got {self.self_play_mix}")
         if self.network == "mlp" and not self.obs.startswith("featurized"):
             raise ValueError(f"the mlp network takes a featurized observation, not {self.obs!r}")
         return self
@@ -94,7 +100,7 @@ def ppo_config(**overrides) -> PPOConfig:
     unknown = set(overrides) - _CONFIG_FIELDS
     if unknown:
         raise ValueError(f"unknown PPO config key(s) {sorted(unknown)}; known: {sorted(_CONFIG_FIELDS)}")
-    for name in ("hidden", "checkpoint_fractions"):
+    for name in ("hidden", "checkpoint_fractions", "self_play_mix"):
         if name in overrides:
             overrides[name] = tuple(overrides[name])
     return PPOConfig(**overrides).validate()
@@ -102,21 +108,22 @@ def ppo_config(**overrides) -> PPOConfig:
 
 @dataclasses.dataclass(frozen=True)
 class PartnerSpec:
-    """The static half of a partner population: its network and the observation it reads.
+    """The static half of a partner population: one :class:`~jaxcook.agents.policy.Policy` and its size.
 
-    The data half is the population's params, stacked along a leading axis of size ``size``; a partner is
-    the pure policy ``(params, obs, key) -> action``. Envs are split into ``size`` equal groups and each
-    episode a random permutation assigns partners to groups, so every env meets a uniformly drawn partner per
-    episode while each partner's forward pass stays one batched call (``num_envs % size == 0``).
+    The data half is the population's params, stacked along a leading axis of size ``size`` (``()`` for
+    params-free policies such as the scripted cook, with ``size=1``). Envs are split into ``size`` equal
+    groups and each episode a random permutation assigns partners to groups, so every env meets a uniformly
+    drawn partner per episode while each partner's forward pass stays one batched call
+    (``num_envs % size == 0``). A policy with memory (e.g. the BC "unstuck" rule) keeps it per env.
     """
 
-    network: Any
-    obs: str
+    policy: Any
     size: int
 
-    def act(self, params, obs, key):
-        dist, _ = self.network.apply(params, obs)
-        return dist.sample(seed=key)
+    @classmethod
+    def of_network(cls, network, obs: str, size: int) -> "PartnerSpec":
+        """A population of one network reading ``obs`` (e.g. self-play checkpoints), sampled each step."""
+        return cls(policy=NetworkPolicy(network, obs), size=size)
 
 
 class Transition(NamedTuple):
@@ -171,11 +178,22 @@ class TrainState:
     update: jax.Array  # int32: updates done
     seat: jax.Array  # int32 [N]: the learner's seat per env (partner play; 0 in self-play)
     partner_perm: jax.Array  # int32 [P]: partner of each env group this episode (partner play)
+    partner_carry: Any  # the partner policy's per-env memory (partner play; () when it has none)
+    self_partner: jax.Array  # bool [N]: this episode the partner seat is the learner itself (self_play_mix)
 
 
 def _permutation(key: jax.Array, size: int) -> jax.Array:
     """A uniform random permutation of 0..size-1 (argsort of uniforms: no data-dependent loop)."""
     return jnp.argsort(jax.random.uniform(key, (size,))).astype(jnp.int32)
+
+
+def self_play_chance(env_steps: jax.Array, mix: tuple[int, int]) -> jax.Array:
+    """Chance that an episode's partner is the learner itself: 1 until ``mix[0]``, 0 from ``mix[1]``."""
+    start, end = mix
+    if end <= 0:
+        return jnp.float32(0.0)
+    t = env_steps.astype(jnp.float32)
+    return jnp.clip((end - t) / max(end - start, 1), 0.0, 1.0)
 
 
 def shaping_factor(env_steps: jax.Array, horizon: int) -> jax.Array:
@@ -211,10 +229,13 @@ def make_train(config: PPOConfig, partner: PartnerSpec | None = None) -> tuple[C
     n = config.num_envs
     s = n * 2 if self_play else n
     ckpt_updates = jnp.asarray(config.checkpoint_updates, jnp.int32)
+    mix = config.self_play_mix[1] > 0
     if partner is not None:
         if n % partner.size:
             raise ValueError(f"num_envs={n} must be a multiple of the partner population size {partner.size}")
-        partner_obs_fn = Overcooked(obs=partner.obs).observe
+        policy = partner.policy
+        partner_obs_fn = Overcooked(obs=policy.obs).observe if policy.obs is not None else None
+        g = n // partner.size
 
     def apply_fn(params, obs):
         return network.apply(params, obs)
@@ -225,12 +246,15 @@ def make_train(config: PPOConfig, partner: PartnerSpec | None = None) -> tuple[C
         params = network.init(k_net, obs[0, 0][None])
         k_seat, k_perm, key = jax.random.split(key, 3)
         if partner is None:
-            seat, perm = jnp.zeros((n,), jnp.int32), jnp.zeros((1,), jnp.int32)
+            seat, perm, pcarry = jnp.zeros((n,), jnp.int32), jnp.zeros((1,), jnp.int32), ()
         else:
             seat = jax.random.randint(k_seat, (n,), 0, 2, dtype=jnp.int32)
             perm = _permutation(k_perm, partner.size)
+            pcarry = policy.init_carry(n)
+        self_partner = jnp.full((n,), mix and partner is not None)
         return TrainState(params=params, opt_state=tx.init(params), env_state=env_state, obs=obs, key=key,
-                          update=jnp.int32(0), seat=seat, partner_perm=perm)
+                          update=jnp.int32(0), seat=seat, partner_perm=perm, partner_carry=pcarry,
+                          self_partner=self_partner)
 
     def learner_view(obs, seat):
         """[N, 2, ...] -> the learner's streams: both seats (self-play) or its seat per env."""
@@ -238,20 +262,32 @@ def make_train(config: PPOConfig, partner: PartnerSpec | None = None) -> tuple[C
             return obs.reshape((s,) + obs.shape[2:])
         return jnp.take_along_axis(obs, seat.reshape((n, 1) + (1,) * (obs.ndim - 2)), axis=1)[:, 0]
 
-    def partner_actions(partner_params, env_state, seat, perm, key):
-        pobs = jax.vmap(partner_obs_fn, in_axes=(0, None))(env_state, env_params)  # [N, 2, ...]
-        pobs = jnp.take_along_axis(pobs, (1 - seat).reshape((n, 1) + (1,) * (pobs.ndim - 2)), axis=1)[:, 0]
-        groups = pobs.reshape((partner.size, n // partner.size) + pobs.shape[1:])
+    def partner_actions(partner_params, env_state, seat, perm, pcarry, key):
+        """The partner seat's actions: each env group's partner (perm) acts on its batch of envs."""
+        pseat = 1 - seat
+        if partner_obs_fn is not None:
+            pobs = jax.vmap(partner_obs_fn, in_axes=(0, None))(env_state, env_params)  # [N, 2, ...]
+            pobs = jnp.take_along_axis(pobs, pseat.reshape((n, 1) + (1,) * (pobs.ndim - 2)), axis=1)[:, 0]
+        else:
+            pobs = jnp.zeros((n,), jnp.int8)
+        to_groups = lambda x: x.reshape((partner.size, g) + x.shape[1:])  # noqa: E731
         group_params = jax.tree.map(lambda p: p[perm], partner_params)
         keys = jax.random.split(key, partner.size)
-        return jax.vmap(partner.act)(group_params, groups, keys).reshape(n)
+        act = lambda p, o, st, se, c, k: policy.act(p, o if partner_obs_fn is not None else None,  # noqa: E731
+                                                    st, se, c, k, env_params)
+        actions, pcarry = jax.vmap(act)(group_params, to_groups(pobs), jax.tree.map(to_groups, env_state),
+                                        to_groups(pseat), jax.tree.map(to_groups, pcarry), keys)
+        return actions.reshape(n), jax.tree.map(lambda x: x.reshape((n,) + x.shape[2:]), pcarry)
 
     def rollout(ts: TrainState, partner_params):
         f = shaping_factor(ts.update * config.steps_per_update, config.shaping_horizon)
+        p_self = self_play_chance(ts.update * config.steps_per_update, config.self_play_mix)
 
         def step(carry, _):
-            env_state, obs, key, seat, perm = carry
+            env_state, obs, key, seat, perm, pcarry, self_partner = carry
             key, k_act, k_env, k_partner, k_seat, k_perm = jax.random.split(key, 6)
+            if mix:
+                k_partner, k_self, k_mix = jax.random.split(k_partner, 3)
             flat = learner_view(obs, seat)
             dist, value = apply_fn(ts.params, flat)
             action = dist.sample(seed=k_act)
@@ -259,7 +295,10 @@ def make_train(config: PPOConfig, partner: PartnerSpec | None = None) -> tuple[C
             if self_play:
                 joint = action.reshape(n, 2)
             else:
-                other = partner_actions(partner_params, env_state, seat, perm, k_partner)
+                other, pcarry = partner_actions(partner_params, env_state, seat, perm, pcarry, k_partner)
+                if mix:  # the learner itself in the partner seat (no training data from that seat)
+                    mirror = learner_view(obs, 1 - seat)
+                    other = jnp.where(self_partner, apply_fn(ts.params, mirror)[0].sample(seed=k_self), other)
                 joint = jnp.where(seat[:, None] == 0, jnp.stack([action, other], -1), jnp.stack([other, action], -1))
             nxt_obs, env_state, _, done, info = jax.vmap(env.step, in_axes=(0, 0, 0, None))(
                 jax.random.split(k_env, n), env_state, joint.astype(jnp.int32), env_params)
@@ -284,15 +323,20 @@ def make_train(config: PPOConfig, partner: PartnerSpec | None = None) -> tuple[C
             if not self_play:  # a new episode: a new seat per env and a new partner per group
                 seat = jnp.where(done, jax.random.randint(k_seat, (n,), 0, 2, dtype=jnp.int32), seat)
                 perm = jnp.where(jnp.any(done), _permutation(k_perm, partner.size), perm)
+                pcarry = policy.reset(pcarry, done)
+                if mix:
+                    self_partner = jnp.where(done, jax.random.uniform(k_mix, (n,)) < p_self, self_partner)
             stats = {"sparse": jnp.sum(info.sparse_by_player), "shaped": jnp.sum(info.shaped_by_player),
                      "episodes": jnp.sum(done),
                      "episode_return": jnp.sum(jnp.where(done, info.final_state.sparse_return, 0.0))}
-            return (env_state, nxt_obs, key, seat, perm), (tr, stats)
+            return (env_state, nxt_obs, key, seat, perm, pcarry, self_partner), (tr, stats)
 
-        carry0 = (ts.env_state, ts.obs, ts.key, ts.seat, ts.partner_perm)
-        (env_state, obs, key, seat, perm), (traj, stats) = jax.lax.scan(step, carry0, None, length=config.rollout_len)
+        carry0 = (ts.env_state, ts.obs, ts.key, ts.seat, ts.partner_perm, ts.partner_carry, ts.self_partner)
+        (env_state, obs, key, seat, perm, pcarry, self_partner), (traj, stats) = jax.lax.scan(
+            step, carry0, None, length=config.rollout_len)
         last_value = apply_fn(ts.params, learner_view(obs, seat))[1]
-        ts = ts.replace(env_state=env_state, obs=obs, key=key, seat=seat, partner_perm=perm)
+        ts = ts.replace(env_state=env_state, obs=obs, key=key, seat=seat, partner_perm=perm, partner_carry=pcarry,
+                        self_partner=self_partner)
         return ts, traj, last_value, stats, f
 
     def update_step(ts: TrainState, partner_params):
@@ -328,6 +372,7 @@ def make_train(config: PPOConfig, partner: PartnerSpec | None = None) -> tuple[C
             "sparse_per_game": stats["sparse"].sum() * config.horizon / config.steps_per_update,
             "shaped_per_game": stats["shaped"].sum() * config.horizon / config.steps_per_update,
             "shaping_factor": f,
+            "self_play_chance": p_self,
             **jax.tree.map(jnp.mean, losses),
         }
         return ts, (metrics, params)
