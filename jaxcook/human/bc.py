@@ -263,3 +263,90 @@ def load_bc(path: str | Path, layout: str | None = None):
     template = network.init(jax.random.PRNGKey(0), jnp.zeros((1, dim), jnp.float32))
     params, meta = load_checkpoint(path, template=template, expect={"layout": layout} if layout else None)
     return network, params, meta
+
+
+# ------------------------------------------------------------------------------------------------- jobs
+
+def plot_bc_history(history: dict, path: str | Path, title: str, best_epoch: int | None = None) -> None:
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:  # plots are optional (pip install 'jaxcook[viz]')
+        return
+    epochs = np.arange(1, len(history["train_loss"]) + 1)
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(9, 3.6))
+    a1.plot(epochs, history["train_loss"], label="train")
+    a1.plot(epochs, history["val_loss"], label="validation")
+    a1.set_xlabel("epoch")
+    a1.set_ylabel("cross-entropy")
+    a2.plot(epochs, history["train_acc"], label="train")
+    a2.plot(epochs, history["val_acc"], label="validation")
+    a2.set_xlabel("epoch")
+    a2.set_ylabel("accuracy")
+    for ax in (a1, a2):
+        if best_epoch:
+            ax.axvline(best_epoch, color="0.6", ls="--", lw=0.8)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def bc_model_dir(root: str | Path, layout: str, split: str) -> Path:
+    """Where ``train/bc.py`` keeps a model: ``<root>/<layout>/<split>`` (BC_train: train, H_proxy: test)."""
+    from jaxcook.env.layouts import canonical_name
+
+    return Path(root) / canonical_name(layout) / split
+
+
+def train_bc_job(layout: str, split: str, root: str | Path, config: BCConfig = BCConfig(), *, data_dir=None,
+                 cache_dir=None, eval_games: int = 100, log: Callable[[str], None] = print,
+                 overwrite: bool = False) -> dict:
+    """Train (or reuse) the BC model of one layout and split; returns its summary (also ``summary.json``).
+
+    A finished model with the same config and data is reused; ``overwrite`` retrains. The summary holds the
+    validation accuracy and the model's self-play score (two copies, ``eval_games`` games per seating).
+    """
+    import json
+
+    from jaxcook.agents.policy import BCPolicy
+    from jaxcook.evaluation.play import play_both_seats
+    from jaxcook.human.data import load_human_data
+
+    out = bc_model_dir(root, layout, split)
+    summary_file = out / "summary.json"
+    cfg = {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(config).items()}
+    human = load_human_data(split, data_dir=data_dir, cache_dir=cache_dir)
+    source = {"split": split, "file": Path(human.report["source"]).name}
+    if summary_file.exists() and (out / "model.ckpt").exists() and not overwrite:
+        old = json.loads(summary_file.read_text())
+        if old.get("config") == cfg and old.get("data") == source:
+            log(f"[bc {layout}/{split}] reusing {out}/model.ckpt (val acc {old['val_acc']:.3f})")
+            return old
+    data = bc_dataset(human[layout], obs=config.obs, rules=config.rules)
+    log(f"[bc {layout}/{split}] {len(data):,} samples ({len(np.unique(data.trial))} trials x 2 seats)")
+    t0 = time.time()
+    result = train_bc(data, config, log=log)
+    seconds = time.time() - t0
+    paths = save_bc(result, data, out, split=split)
+    policy = BCPolicy(result.network, obs=config.obs)
+    env_params = make_params(layout, config.rules)
+    ret = np.asarray(jax.jit(lambda k: play_both_seats(env_params, policy, result.params, policy, result.params,
+                                                       k, eval_games))(jax.random.PRNGKey(config.seed)))
+    i = result.best_epoch - 1
+    summary = {"layout": data.layout, "data": source, "config": cfg, "samples": len(data),
+               "epochs_run": len(result.history["val_loss"]), "kept_epoch": result.best_epoch,
+               "val_acc": result.history["val_acc"][i], "val_loss": result.history["val_loss"][i],
+               "best_val_acc": max(result.history["val_acc"]), "train_seconds": seconds,
+               "selfplay_return_mean": float(ret.mean()), "selfplay_return_se": float(ret.std() / np.sqrt(ret.size)),
+               "stage_epochs": {str(k): v for k, v in result.stage_epochs.items()},
+               "checkpoints": {k: str(v) for k, v in paths.items()}, "history": result.history}
+    summary_file.write_text(json.dumps(summary, indent=1))
+    plot_bc_history(result.history, out / "learning_curve.png",
+                    f"BC {data.layout} ({split} split): val acc {summary['val_acc']:.3f}", result.best_epoch)
+    log(f"[bc {layout}/{split}] val acc {summary['val_acc']:.3f} | BC+BC return {ret.mean():.1f} | {seconds:.1f}s")
+    return summary

@@ -337,10 +337,10 @@ def make_train(config: PPOConfig, partner: PartnerSpec | None = None) -> tuple[C
         last_value = apply_fn(ts.params, learner_view(obs, seat))[1]
         ts = ts.replace(env_state=env_state, obs=obs, key=key, seat=seat, partner_perm=perm, partner_carry=pcarry,
                         self_partner=self_partner)
-        return ts, traj, last_value, stats, f
+        return ts, traj, last_value, stats, (f, p_self)
 
     def update_step(ts: TrainState, partner_params):
-        ts, traj, last_value, stats, f = rollout(ts, partner_params)
+        ts, traj, last_value, stats, (f, p_self) = rollout(ts, partner_params)
         adv, targets = gae(traj, last_value, config.gamma, config.gae_lambda)
         batch_size = config.rollout_len * s
         flat = jax.tree.map(lambda x: x.reshape((batch_size,) + x.shape[2:]), (traj, adv, targets))

@@ -87,18 +87,24 @@ def train_population(
     title: str = "self-play PPO",
     kind: str = "selfplay",
     shard: bool = True,
+    partner_info: dict | None = None,
 ) -> RunResult:
-    """Train one PPO learner per seed (vmapped together), resuming from ``run_dir`` if it holds this run."""
+    """Train one PPO learner per seed (vmapped together), resuming from ``run_dir`` if it holds this run.
+
+    ``partner_info`` (JSON-able) names the partners (e.g. BC model files and digests): it is part of the run's
+    identity (a resume with other partners is refused) and is copied into every checkpoint's metadata."""
     run_dir = Path(run_dir)
     seeds = [int(s) for s in seeds]
     meta = {"config": config_dict(config), "seeds": seeds, "kind": kind}
+    if partner_info is not None:
+        meta["partner"] = partner_info
     run_file = run_dir / "run.json"
     if run_file.exists():
         old = json.loads(run_file.read_text())
         old["config"] = _with_defaults(old.get("config", {}))
         if old != meta:
             diff = sorted(k for k in set(old["config"]) | set(meta["config"]) if old["config"].get(k) != meta["config"].get(k))
-            raise RunError(f"{run_dir} holds another run (config differs in {diff or ['seeds/kind']}); "
+            raise RunError(f"{run_dir} holds another run (config differs in {diff or ['seeds/kind/partner']}); "
                            "use a new --run-dir, or the same settings to resume")
     run_dir.mkdir(parents=True, exist_ok=True)
     run_file.write_text(json.dumps(meta, indent=1))
@@ -156,6 +162,7 @@ def train_population(
                     "seed": seed, "checkpoint": int(j), "update": update + 1,
                     "env_steps": (update + 1) * config.steps_per_update,
                     "eval_return_mean": float(returns[i].mean()), "eval_games": int(returns.shape[1]),
+                    **({"partner": partner_info} if partner_info is not None else {}),
                 })
                 ckpt_paths[(seed, int(j))] = path
         done += k

@@ -22,15 +22,15 @@ def shard_train_state(ts, num_seeds: int, num_envs: int, devices=None):
     """Place a seed-stacked TrainState on all devices; returns (state, how) with how in {"none", "seeds", "envs"}."""
     mesh = device_mesh(devices)
     n = mesh.devices.size
-    if n == 1:
-        return ts, "none"
     replicated = NamedSharding(mesh, P())
+    if n == 1:  # committed like the chunk's outputs, so the second chunk does not compile again
+        return jax.tree.map(lambda x: jax.device_put(x, replicated), ts), "none"
     if num_seeds % n == 0:
         by_seed = NamedSharding(mesh, P("d"))
         return jax.tree.map(lambda x: jax.device_put(x, by_seed), ts), "seeds"
     if num_envs % n == 0:
         by_env = NamedSharding(mesh, P(None, "d"))
-        env_fields = {"env_state", "obs", "seat"}
+        env_fields = {"env_state", "obs", "seat", "partner_carry", "self_partner"}
         placed = {}
         for field in ts.__dataclass_fields__:
             value = getattr(ts, field)

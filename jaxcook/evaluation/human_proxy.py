@@ -1,0 +1,191 @@
+"""The 2019 paper's human-proxy comparison: agents paired with H_proxy (a BC model of the *test* split's
+humans), in both seatings, beside the published numbers.
+
+Pairings per layout (``games`` games per seating and agent):
+
+* ``SP+SP``: each PPO_SP seed with itself;
+* ``PPO_SP+H_proxy``, ``PPO_BC+H_proxy``: each seed with H_proxy (``idx0``: the agent in seat 0);
+* ``BC+H_proxy``: BC_train with H_proxy; ``BC_train+BC_train`` and ``H_proxy+H_proxy`` as references.
+
+PPO rows average the seeds, with the standard error across seeds (as published); BC rows use one model,
+with the standard error across games. BC models play as the reference BC agent (sampled, "unstuck" rule).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxcook.agents.policy import BCPolicy, NetworkPolicy
+from jaxcook.env import make_params
+from jaxcook.evaluation.crossplay import EvalError, checkpoint_paths, load_policies
+from jaxcook.evaluation.play import play_both_seats
+from jaxcook.evaluation.published import LAYOUT_ORDER, PUBLISHED_2019
+from jaxcook.human.bc import bc_model_dir, load_bc
+
+PPO_ROWS = ("SP+SP", "PPO_SP+H_proxy idx0", "PPO_SP+H_proxy idx1", "PPO_BC+H_proxy idx0", "PPO_BC+H_proxy idx1")
+BC_ROWS = ("BC+H_proxy idx0", "BC+H_proxy idx1", "BC_train+BC_train", "H_proxy+H_proxy")
+ROWS = PPO_ROWS + BC_ROWS
+
+
+def _seed_games(env_params, policy, stacked, partner, partner_params, key, games, self_play=False):
+    """float32 [S, 2, games]: each seed (stacked params) with the partner (or itself), both seatings."""
+    s = jax.tree.leaves(stacked)[0].shape[0]
+
+    def one(pa, k):
+        pb = pa if self_play else partner_params
+        return play_both_seats(env_params, policy, pa, partner if not self_play else policy, pb, k, games)
+
+    return jax.jit(jax.vmap(one))(stacked, jax.random.split(key, s))
+
+
+def _seed_stat(returns: np.ndarray) -> tuple[float, float]:
+    """Mean over seeds of each seed's mean; SE across seeds (0 with one seed)."""
+    per_seed = returns.reshape(returns.shape[0], -1).mean(1)
+    se = per_seed.std(ddof=1) / np.sqrt(len(per_seed)) if len(per_seed) > 1 else 0.0
+    return float(per_seed.mean()), float(se)
+
+
+def _game_stat(returns: np.ndarray) -> tuple[float, float]:
+    r = np.asarray(returns).ravel()
+    return float(r.mean()), float(r.std(ddof=1) / np.sqrt(r.size))
+
+
+def evaluate_layout(layout: str, sp_run: str | Path, ppo_bc_run: str | Path, bc_root: str | Path,
+                    games: int = 100, seed: int = 0, stuck_time: int = 3) -> dict:
+    """``{pairing: (mean, se)}`` for one layout, plus the per-seed means under ``"seeds"``."""
+    net_bc, bc_train, meta_tr = load_bc(bc_model_dir(bc_root, layout, "train") / "model.ckpt", layout=layout)
+    net_h, h_proxy, meta_h = load_bc(bc_model_dir(bc_root, layout, "test") / "model.ckpt", layout=layout)
+    bc_pol = BCPolicy(net_bc, obs=meta_tr["obs"], stuck_time=stuck_time)
+    h_pol = BCPolicy(net_h, obs=meta_h["obs"], stuck_time=stuck_time)
+    env_params = make_params(layout, "2019")
+    keys = jax.random.split(jax.random.PRNGKey(seed), 8)
+    out, seeds = {}, {}
+    for name, run, kind in (("PPO_SP", sp_run, "sp"), ("PPO_BC", ppo_bc_run, "bc")):
+        paths = checkpoint_paths([run], final_only=True)
+        _, stacked, net, meta = load_policies(paths)
+        if meta["layout"] != layout or meta.get("rules", "2019") != "2019":
+            raise EvalError(f"{run}: trained on {meta['layout']} ({meta.get('rules')}), not {layout} (2019)")
+        pol = NetworkPolicy(net, meta["obs"])
+        with_h = np.asarray(_seed_games(env_params, pol, stacked, h_pol, h_proxy, keys[0 if kind == "sp" else 1],
+                                        games))
+        out[f"{name}+H_proxy idx0"] = _seed_stat(with_h[:, 0])
+        out[f"{name}+H_proxy idx1"] = _seed_stat(with_h[:, 1])
+        seeds[f"{name}+H_proxy"] = with_h.mean(axis=2).tolist()
+        if kind == "sp":
+            sp = np.asarray(_seed_games(env_params, pol, stacked, None, None, keys[2], games, self_play=True))
+            out["SP+SP"] = _seed_stat(sp)
+            seeds["SP+SP"] = sp.mean(axis=(1, 2)).tolist()
+    bc_h = np.asarray(jax.jit(lambda k: play_both_seats(env_params, bc_pol, bc_train, h_pol, h_proxy, k, games))(keys[3]))
+    out["BC+H_proxy idx0"], out["BC+H_proxy idx1"] = _game_stat(bc_h[0]), _game_stat(bc_h[1])
+    bb = np.asarray(jax.jit(lambda k: play_both_seats(env_params, bc_pol, bc_train, bc_pol, bc_train, k, games))(keys[4]))
+    hh = np.asarray(jax.jit(lambda k: play_both_seats(env_params, h_pol, h_proxy, h_pol, h_proxy, k, games))(keys[5]))
+    out["BC_train+BC_train"], out["H_proxy+H_proxy"] = _game_stat(bb), _game_stat(hh)
+    return {"results": out, "seeds": seeds, "num_seeds": {"PPO_SP": len(seeds["SP+SP"]),
+                                                          "PPO_BC": len(seeds["PPO_BC+H_proxy"])}}
+
+
+def compare_table(results: dict[str, dict]) -> str:
+    """A text table: ours (mean ± se), published (mean ± se) and ours / published, per pairing and layout."""
+    layouts = [lay for lay in LAYOUT_ORDER if lay in results]
+    lines = []
+    head = f"{'pairing':22s}" + "".join(f" | {lay[:22]:^30s}" for lay in layouts)
+    lines += [head, f"{'':22s}" + "".join(f" | {'jaxcook':>13s} {'2019':>11s} {'ratio':>4s}" for _ in layouts),
+              "-" * len(head)]
+    for row in ROWS:
+        cells = []
+        for lay in layouts:
+            m, se = results[lay]["results"][row]
+            pm, pse = PUBLISHED_2019[row][LAYOUT_ORDER.index(lay)]
+            cells.append(f" | {m:6.1f} ±{se:5.1f} {pm:6.1f} ±{pse:4.1f} {m / pm if pm else float('nan'):4.2f}")
+        lines.append(f"{row:22s}" + "".join(cells))
+    return "\n".join(lines)
+
+
+def headline_checks(results: dict[str, dict]) -> dict[str, dict[str, bool]]:
+    """Per layout: PPO_BC+H_proxy beats PPO_SP+H_proxy (mean of both seatings); SP+SP is above both."""
+    out = {}
+    for lay, res in results.items():
+        r = res["results"]
+        sp_h = (r["PPO_SP+H_proxy idx0"][0] + r["PPO_SP+H_proxy idx1"][0]) / 2
+        bc_h = (r["PPO_BC+H_proxy idx0"][0] + r["PPO_BC+H_proxy idx1"][0]) / 2
+        out[lay] = {"ppo_bc_beats_ppo_sp_with_h_proxy": bc_h > sp_h, "sp_sp_above_both": r["SP+SP"][0] > max(sp_h, bc_h),
+                    "bc_h_proxy_within_25pct": all(
+                        abs(r[k][0] / PUBLISHED_2019[k][LAYOUT_ORDER.index(lay)][0] - 1) <= 0.25
+                        for k in ("BC+H_proxy idx0", "BC+H_proxy idx1"))}
+    return out
+
+
+def plot_bars(results: dict[str, dict], path: str | Path) -> None:
+    """Grouped bars in the style of the paper's figure: per layout, PPO_SP / PPO_BC / BC with H_proxy
+    (plain: agent in seat 0, hatched: seat 1), SP+SP as a dashed line; the published values as black ticks."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    layouts = [lay for lay in LAYOUT_ORDER if lay in results]
+    groups = [("PPO_SP+H_proxy", "#4C72B0"), ("PPO_BC+H_proxy", "#DD8452"), ("BC+H_proxy", "#55A868")]
+    fig, ax = plt.subplots(figsize=(max(7.0, 2.4 * len(layouts) + 1.5), 5.0))
+    width = 0.13
+    for li, lay in enumerate(layouts):
+        r = results[lay]["results"]
+        base = li
+        for gi, (g, color) in enumerate(groups):
+            for si, idx in enumerate(("idx0", "idx1")):
+                x = base + (gi * 2 + si - 2.5) * width
+                m, se = r[f"{g} {idx}"]
+                ax.bar(x, m, width, yerr=se, color=color, edgecolor="k", lw=0.5, capsize=2,
+                       hatch="//" if si else None, label=(f"{g} ({'seat 0' if not si else 'seat 1'})" if li == 0 else None))
+                pm = PUBLISHED_2019[f"{g} {idx}"][LAYOUT_ORDER.index(lay)][0]
+                ax.plot([x - width / 2, x + width / 2], [pm, pm], color="k", lw=1.6,
+                        label="published (2019)" if li == 0 and gi == 0 and si == 0 else None)
+        sp = r["SP+SP"][0]
+        ax.plot([base - 0.45, base + 0.45], [sp, sp], color="0.3", ls="--", lw=1.2,
+                label="SP+SP" if li == 0 else None)
+    ax.set_xticks(range(len(layouts)))
+    ax.set_xticklabels([lay.replace("_", " ") for lay in layouts])
+    ax.set_ylabel("mean sparse return per 400-step game")
+    ax.set_title("Agents with the human proxy H_proxy (jaxcook; black ticks: Carroll et al. 2019)", fontsize=10)
+    ax.grid(axis="y", alpha=0.3)
+    ax.legend(fontsize=7, ncol=4, loc="upper center", bbox_to_anchor=(0.5, -0.08), frameon=False)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def save_report(results: dict[str, dict], out_dir: str | Path) -> dict[str, Path]:
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    checks = headline_checks(results)
+    table = compare_table(results)
+    lines = [table, "", "headline checks:"] + [f"  {lay}: {c}" for lay, c in checks.items()]
+    (out_dir / "human_proxy.txt").write_text("\n".join(lines) + "\n")
+    (out_dir / "human_proxy.json").write_text(json.dumps({"results": results, "checks": checks}, indent=1))
+    files = {"table": out_dir / "human_proxy.txt", "json": out_dir / "human_proxy.json"}
+    try:
+        plot_bars(results, out_dir / "human_proxy.png")
+        files["png"] = out_dir / "human_proxy.png"
+    except ImportError:  # plots are optional
+        pass
+    return files
+
+
+def evaluate_all(layouts: Sequence[str], runs_root: str | Path, bc_root: str | Path, games: int = 100,
+                 seed: int = 0, log=print) -> dict[str, dict]:
+    """Every layout that has ``<runs_root>/<layout>/sp`` and ``<runs_root>/<layout>/ppo_bc``."""
+    results = {}
+    for lay in layouts:
+        sp, bc = Path(runs_root, lay, "sp"), Path(runs_root, lay, "ppo_bc")
+        missing = [str(d) for d in (sp, bc) if not (d / "population").exists()]
+        if missing:
+            raise EvalError(f"{lay}: no trained agents in {missing} (train them with train/selfplay.py and "
+                            "train/ppo_bc.py)")
+        log(f"[human proxy] {lay}: {games} games per seating ...")
+        results[lay] = evaluate_layout(lay, sp, bc, bc_root, games=games, seed=seed)
+    return results

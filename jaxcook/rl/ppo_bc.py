@@ -1,0 +1,49 @@
+"""PPO_BC (Carroll et al. 2019's human-aware PPO): PPO whose partner is a frozen behaviour-cloned human model.
+
+The partner plays as the reference BC agent does (:class:`~jaxcook.agents.policy.BCPolicy`: sampled actions,
+the "unstuck" rule); the learner takes a random seat each episode. Several BC models (e.g. one per player
+style, or skill checkpoints) form a partner population drawn uniformly per episode. The optional self-play
+warm-up (``PPOConfig.self_play_mix``) lets the learner partner itself early on, as the 2019 runs could.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+from typing import Sequence
+
+import jax
+import jax.numpy as jnp
+
+from jaxcook.agents.policy import BCPolicy
+from jaxcook.env.layouts import canonical_name
+from jaxcook.human.bc import load_bc
+from jaxcook.rl.ppo import PartnerSpec, PPOConfig
+from jaxcook.rl.runs import RunError, RunResult, train_population
+
+
+def bc_partners(paths: Sequence[str | Path], layout: str, stuck_time: int = 3) -> tuple[PartnerSpec, object, dict]:
+    """``(PartnerSpec, stacked params, partner_info)`` for BC checkpoints trained on ``layout``."""
+    if not paths:
+        raise RunError("PPO_BC needs at least one BC model")
+    loaded = [load_bc(p, layout=canonical_name(layout)) for p in paths]
+    nets = {(tuple(m["hidden"]), m["obs"]) for _, _, m in loaded}
+    if len(nets) > 1:
+        raise RunError(f"BC partners must share one network and observation; got {sorted(nets)}")
+    network, _, meta = loaded[0]
+    params = jax.tree.map(lambda *x: jnp.stack(x), *[p for _, p, _ in loaded])
+    policy = BCPolicy(network, obs=meta["obs"], stuck_time=stuck_time)
+    info = {"policy": "bc", "stuck_time": stuck_time,
+            "models": [{"path": str(p), "sha256": hashlib.sha256(Path(p).read_bytes()).hexdigest()[:16]}
+                       for p in paths]}
+    return PartnerSpec(policy=policy, size=len(paths)), params, info
+
+
+def run_ppo_bc(config: PPOConfig, seeds: Sequence[int], run_dir: str | Path, bc_paths: Sequence[str | Path], *,
+               stuck_time: int = 3, chunk_updates: int = 10, log=print) -> RunResult:
+    partner, params, info = bc_partners(bc_paths, config.layout, stuck_time)
+    if config.num_envs % partner.size:
+        raise RunError(f"num_envs={config.num_envs} must be a multiple of the {partner.size} BC partners")
+    return train_population(config, seeds, run_dir, partner=partner, partner_params=params, partner_info=info,
+                            chunk_updates=chunk_updates, log=log, title="PPO_BC: PPO with a BC partner",
+                            kind="ppo_bc")
