@@ -143,15 +143,17 @@ def test_cache_round_trip_is_exact_and_needs_no_parse(human_data, human_cache, m
             np.testing.assert_array_equal(getattr(got, k), getattr(tr, k))
 
 
-def test_corrupt_cache_is_rebuilt_with_a_warning(tmp_path, human_data, human_cache):
-    import shutil
-
-    src = next(human_cache.glob("test-*.npz"))
-    shutil.copy(src, tmp_path / src.name)
-    (tmp_path / src.name).write_bytes(src.read_bytes()[:1000])  # truncated
+def test_corrupt_cache_is_rebuilt_with_a_warning(tmp_path):
+    data_dir, cache = tmp_path / "data", tmp_path / "cache"
+    data_dir.mkdir()
+    _one_trial_frame().to_pickle(data_dir / "clean_test_trials.pickle")
+    first = load_human_data("test", data_dir=data_dir, cache_dir=cache)
+    assert not first.report["from_cache"] and first.num_rows == 40
+    (path,) = cache.glob("test-*.npz")
+    path.write_bytes(path.read_bytes()[:1000])  # truncated
     with pytest.warns(UserWarning, match="ignoring unreadable human-data cache"):
-        again = load_human_data("test", data_dir=human_data_path("test").parent, cache_dir=tmp_path)
-    assert again.num_rows == human_data["test"].num_rows
-    assert not again.report["from_cache"]
+        again = load_human_data("test", data_dir=data_dir, cache_dir=cache)
+    assert again.num_rows == 40 and not again.report["from_cache"]
+    assert load_human_data("test", data_dir=data_dir, cache_dir=cache).report["from_cache"]  # rewritten
     with pytest.raises(ValueError, match="unknown split 'validation'"):
         load_human_data("validation")
