@@ -75,18 +75,25 @@ def furthest_sum(x: jax.Array, k: int, first: jax.Array, refine: int = 10) -> ja
 
 
 @functools.partial(jax.jit, static_argnames=("k", "max_iter", "inner"))
-def pcha(xt: jax.Array, k: int, key: jax.Array, max_iter: int = 500, tol: float = 1e-6, inner: int = 10):
-    """One PCHA fit of ``xt`` [d, n] (points as columns). Returns ``(C [n, K], S [K, n], sse, iterations)``."""
+def pcha(xt: jax.Array, k: int, key: jax.Array, max_iter: int = 500, tol: float = 1e-6, inner: int = 10,
+         c_init: jax.Array | None = None, s_init: jax.Array | None = None):
+    """One PCHA fit of ``xt`` [d, n] (points as columns). Returns ``(C [n, K], S [K, n], sse, iterations)``.
+    ``c_init`` [n, K] / ``s_init`` [K, n] replace the FurthestSum / random start (a warm start from fewer
+    archetypes: the SSE starts at that fit's and PCHA never raises it)."""
     d, n = xt.shape
     dtype = xt.dtype
     sst = jnp.sum(xt * xt)
     k_first, k_s = jax.random.split(key)
     first = jax.random.randint(k_first, (), 0, n)
-    init = furthest_sum(xt.T, k, first)
-    c = jax.nn.one_hot(init, n, dtype=dtype).T  # [n, K]
+    if c_init is None:
+        c = jax.nn.one_hot(furthest_sum(xt.T, k, first), n, dtype=dtype).T  # [n, K]
+    else:
+        c = c_init.astype(dtype)
     xc = xt @ c
     s = -jnp.log(jax.random.uniform(k_s, (k, n), dtype, minval=1e-12, maxval=1.0))
     s = s / s.sum(axis=0, keepdims=True)
+    if s_init is not None:
+        s = s_init.astype(dtype)
     accept = 1.0 + 1e-9
 
     def line_search(step, sse_old, candidate, current):
@@ -200,8 +207,9 @@ def _prepare(x: np.ndarray, scale: str):
 
 
 def fit_archetypes(x, k: int, restarts: int = 8, max_iter: int = 500, tol: float = 1e-6, scale: str = "global",
-                   seed: int = 0) -> AAFit:
-    """Fit K archetypes to ``x`` [n, d]; keeps the best of ``restarts`` vmapped PCHA runs."""
+                   seed: int = 0, warm_start: AAFit | None = None) -> AAFit:
+    """Fit K archetypes to ``x`` [n, d]; keeps the best of ``restarts`` vmapped PCHA runs (plus, given a fit with
+    fewer archetypes, one run started from its archetypes and the points farthest from them)."""
     x = _check_data(x)
     n, d = x.shape
     if not 1 <= k <= n:
@@ -212,6 +220,17 @@ def fit_archetypes(x, k: int, restarts: int = 8, max_iter: int = 500, tol: float
         keys = jax.random.split(jax.random.PRNGKey(seed), restarts)
         c, s, sse, it = jax.vmap(lambda kk: pcha(zt, k, kk, max_iter=max_iter, tol=tol))(keys)
         c, s, sse, it = (np.asarray(v) for v in (c, s, sse, it))
+        if warm_start is not None and 0 < warm_start.k < k:
+            c0 = warm_start.coefs.T  # [n, K0]
+            resid = np.sum((z - warm_start.weights @ (warm_start.coefs @ z)) ** 2, axis=1)
+            extra = np.argsort(-resid)[: k - warm_start.k]  # the worst-explained points start the new archetypes
+            c0 = np.concatenate([c0, np.eye(n)[:, extra]], axis=1)
+            s0 = np.concatenate([warm_start.weights.T, np.zeros((k - warm_start.k, n))], axis=0)
+            cw, sw, ssew, itw = pcha(zt, k, keys[0], max_iter=max_iter, tol=tol, c_init=jnp.asarray(c0),
+                                     s_init=jnp.asarray(s0))
+            c = np.concatenate([c, np.asarray(cw)[None]])
+            sse = np.concatenate([sse, np.asarray(ssew)[None]])
+            it = np.concatenate([it, np.asarray(itw)[None]])
     best = int(np.argmin(sse))
     arche = c[best].T @ x  # [K, d] convex combinations of the original points
     # the weights of each point: exact simplex projection on the archetypes (in the fitted, scaled space)
@@ -272,4 +291,54 @@ def align(x, archetypes) -> np.ndarray:
 def explained_variance_curve(x, ks=range(1, 9), **kwargs) -> dict[int, AAFit]:
     """Fit every K in ``ks``: {K: AAFit} (the elbow plot's data)."""
     x = _check_data(x)
-    return {int(k): fit_archetypes(x, int(k), **kwargs) for k in ks if k <= len(x)}
+    fits, prev = {}, None
+    for k in sorted(int(k) for k in ks if k <= len(x)):
+        prev = fits[k] = fit_archetypes(x, k, warm_start=prev, **kwargs)
+    return fits
+
+
+# ------------------------------------------------------------------------------------------------ plots
+
+def plot_explained_variance(fits: dict[int, AAFit], path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ks = sorted(fits)
+    fig, ax = plt.subplots(figsize=(5.5, 3.8))
+    ax.plot(ks, [fits[k].explained_variance for k in ks], "o-")
+    ax.set_xlabel("number of archetypes K")
+    ax.set_ylabel("explained variance (centred)")
+    ax.set_ylim(min(0.0, min(fits[k].explained_variance for k in ks)), 1.02)
+    ax.grid(alpha=0.3)
+    ax.set_title("Archetypal analysis: explained variance by K")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def plot_simplex(weights: np.ndarray, path, labels=None, color=None, title: str = "") -> None:
+    """The points' convex weights on the simplex: a ternary plot for K = 3 (polygon corners for other K)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    k = weights.shape[1]
+    ang = np.pi / 2 + 2 * np.pi * np.arange(k) / k
+    corners = np.stack([np.cos(ang), np.sin(ang)], 1)
+    xy = weights @ corners
+    fig, ax = plt.subplots(figsize=(5.5, 5.2))
+    ax.fill(*corners.T, facecolor="none", edgecolor="k", lw=1)
+    sc = ax.scatter(xy[:, 0], xy[:, 1], s=5, alpha=0.5, c=color, cmap="viridis")
+    for i, (x, y) in enumerate(corners):
+        ax.annotate(labels[i] if labels else f"A{i + 1}", (x * 1.1, y * 1.1), ha="center", va="center")
+    if color is not None:
+        fig.colorbar(sc, ax=ax, shrink=0.7, label="score")
+    ax.set_aspect("equal")
+    ax.axis("off")
+    ax.set_title(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

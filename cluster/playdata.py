@@ -1,0 +1,46 @@
+"""Play data for archetypal analysis: every member of a trained population plays games with itself; one row
+per player per game with the study's four features (objects placed, onions boiled, soups plated, soups
+delivered), every per-player event count, the score and the member. Writes CSV + NPZ + JSON metadata.
+
+    python cluster/playdata.py --population runs/fcp_cramped_room/stage1 --out results/playdata/cramped_room
+"""
+
+import argparse
+import time
+
+import jax
+import numpy as np
+
+from jaxcook.agents.policy import NetworkPolicy
+from jaxcook.env import make_params
+from jaxcook.evaluation.crossplay import checkpoint_paths, load_policies
+from jaxcook.styles.playdata import STUDY_FEATURES, play_table, save_table
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--population", nargs="+", required=True, help="run directories whose population/ to use")
+    p.add_argument("--games", default="100,150", help="games per member, or LO,HI for a random count (default: %(default)s)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default="results/playdata/playdata", help="output path without suffix")
+    a = p.parse_args(argv)
+    games = tuple(int(v) for v in a.games.split(","))
+    games = games[0] if len(games) == 1 else games
+    paths = checkpoint_paths(a.population)
+    names, stacked, net, meta = load_policies(paths)
+    env_params = make_params(meta["layout"], meta["rules"])
+    t0 = time.time()
+    table = play_table(env_params, NetworkPolicy(net, meta["obs"]), stacked, names, jax.random.PRNGKey(a.seed), games)
+    secs = time.time() - t0
+    files = save_table(table, a.out, {"layout": meta["layout"], "rules": meta["rules"], "members": names,
+                                      "games": a.games, "seed": a.seed, "checkpoints": [str(x) for x in paths]})
+    n_games = len(table["score"]) // 2
+    print(f"{len(names)} members, {n_games} games, {len(table['score'])} player rows in {secs:.1f}s -> {files['csv']}")
+    for f in STUDY_FEATURES:
+        v = table[f]
+        print(f"  {f:16s} mean {v.mean():6.2f}  sd {v.std():6.2f}  max {v.max():5.0f}")
+    print(f"  score by member: {np.round([table['score'][table['member'] == i].mean() for i in range(len(names))], 1).tolist()}")
+
+
+if __name__ == "__main__":
+    main()
