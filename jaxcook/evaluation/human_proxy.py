@@ -18,7 +18,6 @@ from pathlib import Path
 from typing import Sequence
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from jaxcook.agents.policy import BCPolicy, NetworkPolicy
