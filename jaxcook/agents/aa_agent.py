@@ -1,0 +1,111 @@
+"""The archetypal-analysis (AA) agent: an ensemble of cooperative models, one per archetype, chosen online by
+the partner's alignment to the archetypes.
+
+Each step the agent reads its partner's per-episode event counters (the simulator's event log,
+:attr:`State.event_counts`), turns them into the study's features (:mod:`jaxcook.styles.playdata`), scales
+them by elapsed time to a full game (``features * horizon / t``), and computes the partner's convex weights
+against the archetypes exactly (:mod:`jaxcook.styles.simplex`). Then, by ``rule``:
+
+* ``"sample"`` (the study's rule): act with the cooperative model drawn with those weights, afresh each step;
+* ``"mix"``: sample from the weighted mixture of the models' action distributions;
+* ``"ema"``: as ``"sample"``, with the weights smoothed by an exponential moving average (``smoothing``);
+* ``"hysteresis"``: keep the current model until another's weight beats it by ``margin``, then switch to the
+  heaviest (cures the study's "indecision" between near-even mixtures).
+
+All cooperative models share one network (params stacked on a leading axis of size K). The carry holds the
+smoothed weights, the current model, and counts of model switches (for the study's indecision measure).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from jaxcook.styles.playdata import FEATURE_MATRIX
+from jaxcook.styles.simplex import SimplexProjector, project
+
+RULES = ("sample", "mix", "ema", "hysteresis")
+
+
+@struct.dataclass
+class AAParams:
+    models: Any  # cooperative models' params, stacked [K, ...]
+    projector: SimplexProjector  # the archetypes (feature units) and their per-face solutions
+
+
+@struct.dataclass
+class AACarry:
+    weights: jax.Array  # float32 [B, K]: the (smoothed) alignment used this step
+    current: jax.Array  # int32 [B]: the model that acted last
+    switches: jax.Array  # int32 [B]: times the acting model changed this episode
+    features: jax.Array  # float32 [B, 4]: the partner's features so far (unscaled)
+
+
+def partner_features(state, seat: jax.Array) -> jax.Array:
+    """float32 [B, 4]: the study features of the player in the other seat, from the episode's event counters."""
+    counts = jnp.take_along_axis(state.event_counts, (1 - seat)[:, None, None], axis=1)[:, 0]  # [B, E]
+    return counts.astype(jnp.float32) @ jnp.asarray(FEATURE_MATRIX)
+
+
+@dataclasses.dataclass(frozen=True)
+class AAAgent:
+    network: Any
+    obs: str
+    num_models: int
+    rule: str = "sample"
+    smoothing: float = 0.05  # "ema": weight of the newest alignment
+    margin: float = 0.2  # "hysteresis": how much heavier another model must be to take over
+    horizon: int = 400
+
+    def __post_init__(self):
+        if self.rule not in RULES:
+            raise ValueError(f"unknown AA rule {self.rule!r}; choose from {RULES}")
+
+    def init_carry(self, batch: int) -> AACarry:
+        k = self.num_models
+        return AACarry(weights=jnp.full((batch, k), 1.0 / k, jnp.float32), current=jnp.zeros((batch,), jnp.int32),
+                       switches=jnp.zeros((batch,), jnp.int32), features=jnp.zeros((batch, 4), jnp.float32))
+
+    def alignment(self, params: AAParams, state, seat) -> tuple[jax.Array, jax.Array]:
+        """(features so far [B, 4], convex weights [B, K] of the time-scaled features)."""
+        feats = partner_features(state, seat)
+        t = jnp.maximum(state.time.astype(jnp.float32), 1.0)[:, None]
+        scaled = feats * (self.horizon / t)
+        w = project(params.projector, scaled.astype(params.projector.archetypes.dtype)).astype(jnp.float32)
+        return feats, w
+
+    def act(self, params: AAParams, obs, state, seat, carry: AACarry, key, env_params):
+        feats, w = self.alignment(params, state, seat)
+        logits = jax.vmap(lambda p: self.network.apply(p, obs)[0].logits)(params.models)
+        logits = jnp.moveaxis(logits, 0, 1)  # [B, K, A]
+        k_model, k_act = jax.random.split(key)
+        b = seat.shape[0]
+        if self.rule == "ema":
+            w = (1.0 - self.smoothing) * carry.weights + self.smoothing * w
+        if self.rule == "mix":
+            probs = jnp.einsum("bk,bka->ba", w, jax.nn.softmax(logits, -1))
+            action = jax.random.categorical(k_act, jnp.log(jnp.maximum(probs, 1e-30)))
+            model = jnp.argmax(w, -1).astype(jnp.int32)
+        else:
+            if self.rule == "hysteresis":
+                best = jnp.argmax(w, -1).astype(jnp.int32)
+                cur_w = jnp.take_along_axis(w, carry.current[:, None], axis=1)[:, 0]
+                first = state.time == 0
+                model = jnp.where(first | (jnp.max(w, -1) > cur_w + self.margin), best, carry.current)
+            else:
+                model = jax.random.categorical(k_model, jnp.log(jnp.maximum(w, 1e-30))).astype(jnp.int32)
+            chosen = jnp.take_along_axis(logits, model[:, None, None], axis=1)[:, 0]
+            action = jax.random.categorical(k_act, chosen)
+        started = state.time > 0
+        switches = carry.switches + (started & (model != carry.current)).astype(jnp.int32)
+        carry = AACarry(weights=w, current=model.astype(jnp.int32), switches=switches, features=feats)
+        return action.astype(jnp.int32).reshape(b), carry
+
+    def reset(self, carry: AACarry, done):
+        fresh = self.init_carry(done.shape[0])
+        return jax.tree.map(lambda f, c: jnp.where(done.reshape(done.shape + (1,) * (c.ndim - 1)), f, c),
+                            fresh, carry)

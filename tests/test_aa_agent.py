@@ -1,0 +1,104 @@
+"""The AA agent: partner features from the event log, exact alignment, and the four model-choice rules."""
+
+import distrax
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxcook.agents.aa_agent import AAAgent
+from jaxcook.agents.policy import ScriptedPolicy
+from jaxcook.env import Overcooked, make_params
+from jaxcook.styles.coop import closest_members, make_aa_agent
+from jaxcook.styles.playdata import study_features
+
+ARCHETYPES = np.array([[20.0, 2.0, 0.0, 0.0], [0.0, 30.0, 0.0, 0.0], [1.0, 0.0, 10.0, 10.0]])
+
+
+class _OneActionNet:
+    """Model k always takes action k (its params are the logits)."""
+
+    def apply(self, params, obs):
+        logits = jnp.broadcast_to(params, obs.shape[:-1] + params.shape[-1:])
+        return distrax.Categorical(logits=logits), jnp.zeros(obs.shape[:-1])
+
+
+def _models(k=3):
+    return [jnp.asarray(np.where(np.arange(6) == i, 30.0, 0.0), jnp.float32) for i in range(k)]
+
+
+def _game(agent, params, steps=120, seed=0):
+    """AA agent in seat 0, the scripted cook in seat 1, step by step; returns per-step records."""
+    env = Overcooked(obs="featurized96", obs_dtype=jnp.float32)
+    env_params = make_params("cramped_room", cook_time=5)
+    partner = ScriptedPolicy(epsilon=0.0)
+    _, state = env.reset(jax.random.PRNGKey(seed), env_params)
+    carry = agent.init_carry(1)
+    seat0, seat1 = jnp.zeros((1,), jnp.int32), jnp.ones((1,), jnp.int32)
+
+    @jax.jit
+    def step(state, carry, key):
+        k1, k2 = jax.random.split(key)
+        b = jax.tree.map(lambda x: x[None], state)
+        obs = env.observe(state, env_params)[None]
+        a0, carry = agent.act(params, obs[:, 0], b, seat0, carry, k1, env_params)
+        a1, _ = partner.act((), None, b, seat1, (), k2, env_params)
+        nxt, info = env.step_env(state, jnp.stack([a0[0], a1[0]]), env_params)
+        return nxt, carry, a0[0], info.events[1]
+
+    records, events = [], np.zeros(25, np.int64)
+    for t in range(steps):
+        before = events.copy()
+        state, carry, a, ev = step(state, carry, jax.random.PRNGKey(1000 * seed + t))
+        events += np.asarray(ev)
+        records.append((int(a), np.asarray(carry.features[0]), before, np.asarray(carry.weights[0]),
+                        int(carry.switches[0])))
+    return records
+
+
+def test_partner_features_follow_the_simulators_events_and_weights_are_exact():
+    agent, params = make_aa_agent(_OneActionNet(), "featurized96", _models(), ARCHETYPES, rule="sample")
+    records = _game(agent, params)
+    for a, feats, before, w, _ in records:
+        # at each decision the agent has seen exactly the partner's events of the steps so far
+        np.testing.assert_array_equal(feats, study_features(before.astype(np.float32)))
+        assert w.min() >= 0 and abs(w.sum() - 1) < 1e-5
+    assert records[-1][1][1] > 0  # the scripted partner potted onions: the features moved
+    t = len(records) - 1
+    from jaxcook.styles.archetypes import align
+
+    expect = align((records[-1][1] * 400 / t)[None], ARCHETYPES)[0]
+    np.testing.assert_allclose(records[-1][3], expect, atol=1e-4)
+
+
+def test_rules_choose_models_by_the_weights():
+    models = _models()
+    runs = {}
+    for rule in ("sample", "ema", "hysteresis", "mix"):
+        agent, params = make_aa_agent(_OneActionNet(), "featurized96", models, ARCHETYPES, rule=rule, margin=0.3)
+        runs[rule] = _game(agent, params, steps=150, seed=1)
+    # the acting model is the action taken (model k takes action k); with weights w it is drawn ~ w
+    for rule in ("sample", "hysteresis"):
+        acts = [a for a, *_ in runs[rule]]
+        assert set(acts) <= {0, 1, 2}
+    sample_switches = runs["sample"][-1][4]
+    hyst_switches = runs["hysteresis"][-1][4]
+    assert hyst_switches < sample_switches  # hysteresis cures the indecision
+    ema_w = np.stack([r[3] for r in runs["ema"]])
+    raw_w = np.stack([r[3] for r in runs["sample"]])
+    assert np.abs(np.diff(ema_w, axis=0)).mean() < np.abs(np.diff(raw_w, axis=0)).mean()
+    with pytest.raises(ValueError, match="unknown AA rule"):
+        AAAgent(network=_OneActionNet(), obs="featurized96", num_models=3, rule="vote")
+    with pytest.raises(ValueError, match="2 cooperative models for 3 archetypes"):
+        make_aa_agent(_OneActionNet(), "featurized96", models[:2], ARCHETYPES)
+
+
+def test_closest_members_pick_the_nearest_mean_profile():
+    rng = np.random.default_rng(0)
+    table = {"member": np.repeat(np.arange(4), 50)}
+    centres = np.array([[19, 2, 0, 0], [0, 28, 1, 1], [1, 1, 9, 9], [5, 10, 5, 5]], float)
+    x = centres[table["member"]] + rng.normal(0, 0.5, (200, 4))
+    for j, f in enumerate(("a", "b", "c", "d")):
+        table[f] = x[:, j]
+    member, dist = closest_members(table, ("a", "b", "c", "d"), ARCHETYPES)
+    assert member.tolist() == [0, 1, 2] and dist.shape == (3, 4)
