@@ -102,3 +102,26 @@ def test_closest_members_pick_the_nearest_mean_profile():
         table[f] = x[:, j]
     member, dist = closest_members(table, ("a", "b", "c", "d"), ARCHETYPES)
     assert member.tolist() == [0, 1, 2] and dist.shape == (3, 4)
+
+
+def test_study_tables_measures_and_tests(tmp_path):
+    from jaxcook.agents.policy import RandomPolicy
+    from jaxcook.evaluation.aa_study import format_table, run_study, save_study
+
+    env_params = make_params("cramped_room", cook_time=3)
+    aa, aa_params = make_aa_agent(_OneActionNet(), "featurized96", _models(), ARCHETYPES, rule="hysteresis")
+    agents = {"AA": (aa, jax.tree.map(lambda x: x[None], aa_params)),
+              "scripted": (ScriptedPolicy(epsilon=0.05), jnp.zeros((2, 1))), "random": (RandomPolicy(), ())}
+    groups = {"cooks": (ScriptedPolicy(epsilon=0.1), jnp.zeros((3, 1)))}
+    res = run_study(env_params, agents, groups, jax.random.PRNGKey(0), games=2, horizon=120, log=lambda s: None)
+    t = res["table"]
+    assert t["scripted"]["cooks"]["games"] == 2 * 3 * 2 * 2 and t["random"]["cooks"]["games"] == 1 * 3 * 2 * 2
+    for row in t.values():
+        assert np.isfinite([row["cooks"][k] for k in ("mean", "sd", "se")]).all()
+    assert t["scripted"]["cooks"]["mean"] > 0 and t["random"]["cooks"]["mean"] > 0  # the partner cooks do cook
+    assert t["random"]["cooks"]["idle_a"] > 0 and "switches" in t["AA"]["cooks"] and "switches" not in t["random"]["cooks"]
+    assert set(res["tests"]) == {"AA vs scripted", "AA vs random", "scripted vs random"}
+    assert 0 <= res["tests"]["scripted vs random"]["p"] <= 1
+    files = save_study(res, tmp_path)
+    assert "paired Wilcoxon" in files["table"].read_text() and files["png"].stat().st_size > 5000
+    assert "CoV" in format_table(res)

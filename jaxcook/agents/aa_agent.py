@@ -43,6 +43,7 @@ class AACarry:
     current: jax.Array  # int32 [B]: the model that acted last
     switches: jax.Array  # int32 [B]: times the acting model changed this episode
     features: jax.Array  # float32 [B, 4]: the partner's features so far (unscaled)
+    settled_at: jax.Array  # int32 [B]: the last step at which the heaviest archetype changed
 
 
 def partner_features(state, seat: jax.Array) -> jax.Array:
@@ -68,7 +69,8 @@ class AAAgent:
     def init_carry(self, batch: int) -> AACarry:
         k = self.num_models
         return AACarry(weights=jnp.full((batch, k), 1.0 / k, jnp.float32), current=jnp.zeros((batch,), jnp.int32),
-                       switches=jnp.zeros((batch,), jnp.int32), features=jnp.zeros((batch, 4), jnp.float32))
+                       switches=jnp.zeros((batch,), jnp.int32), features=jnp.zeros((batch, 4), jnp.float32),
+                       settled_at=jnp.zeros((batch,), jnp.int32))
 
     def alignment(self, params: AAParams, state, seat) -> tuple[jax.Array, jax.Array]:
         """(features so far [B, 4], convex weights [B, K] of the time-scaled features)."""
@@ -102,7 +104,10 @@ class AAAgent:
             action = jax.random.categorical(k_act, chosen)
         started = state.time > 0
         switches = carry.switches + (started & (model != carry.current)).astype(jnp.int32)
-        carry = AACarry(weights=w, current=model.astype(jnp.int32), switches=switches, features=feats)
+        lead_changed = started & (jnp.argmax(w, -1) != jnp.argmax(carry.weights, -1))
+        settled_at = jnp.where(lead_changed, state.time.astype(jnp.int32), carry.settled_at)
+        carry = AACarry(weights=w, current=model.astype(jnp.int32), switches=switches, features=feats,
+                        settled_at=settled_at)
         return action.astype(jnp.int32).reshape(b), carry
 
     def reset(self, carry: AACarry, done):

@@ -48,6 +48,48 @@ def play(params: EnvParams, policy_a: Policy, params_a, policy_b: Policy, params
     return state
 
 
+def play_with_stats(params: EnvParams, policy_a: Policy, params_a, policy_b: Policy, params_b, key,
+                    num_games: int, seat_a: int, horizon: int = 400):
+    """Like :func:`play`, plus per-game cooperation measures and A's final memory:
+    ``(final states, {"collisions", "idle_a", "blocked_a"}: int32 [games], carry_a)``.
+
+    collisions: steps where both players' moves were cancelled by a collision; idle_a: steps A chose STAY;
+    blocked_a: steps A chose a move and did not change position (a wall, a counter or the partner in the way;
+    turning to face a counter counts). ``seat_a`` may be traced (vmap over seatings).
+    """
+    n = num_games
+    observe = _observers(policy_a, policy_b)
+    env = Overcooked()
+    seat_a = jnp.asarray(seat_a, jnp.int32)
+    seats_a = jnp.full((n,), seat_a, jnp.int32)
+    seats_b = 1 - seats_a
+
+    def body(carry, _):
+        state, ca, cb, key, stats = carry
+        key, ka, kb = jax.random.split(key, 3)
+        obs = {name: jax.vmap(fn, in_axes=(0, None))(state, params) for name, fn in observe.items()}
+        oa = jnp.take(obs[policy_a.obs], seat_a, axis=1) if policy_a.obs is not None else None
+        ob = jnp.take(obs[policy_b.obs], 1 - seat_a, axis=1) if policy_b.obs is not None else None
+        act_a, ca = policy_a.act(params_a, oa, state, seats_a, ca, ka, params)
+        act_b, cb = policy_b.act(params_b, ob, state, seats_b, cb, kb, params)
+        joint = jnp.where(seat_a == 0, jnp.stack([act_a, act_b], -1), jnp.stack([act_b, act_a], -1))
+        new, info = jax.vmap(env.step_env, in_axes=(0, 0, None))(state, joint.astype(jnp.int32), params)
+        moved = jnp.any(jnp.take(new.pos, seat_a, axis=1) != jnp.take(state.pos, seat_a, axis=1), axis=-1)
+        is_move = act_a < 4
+        stats = {"collisions": stats["collisions"] + info.collided.astype(jnp.int32),
+                 "idle_a": stats["idle_a"] + (act_a == 4).astype(jnp.int32),
+                 "blocked_a": stats["blocked_a"] + (is_move & ~moved).astype(jnp.int32)}
+        return (new, ca, cb, key, stats), None
+
+    key, k0 = jax.random.split(key)
+    _, state = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(k0, n), params)
+    zeros = jnp.zeros((n,), jnp.int32)
+    carry = (state, policy_a.init_carry(n), policy_b.init_carry(n), key,
+             {"collisions": zeros, "idle_a": zeros, "blocked_a": zeros})
+    (state, ca, _, _, stats), _ = jax.lax.scan(body, carry, None, length=horizon)
+    return state, stats, ca
+
+
 def play_games(env: Overcooked, params: EnvParams, net_a, params_a, net_b, params_b, key, num_games: int,
                seat_a: int, obs_b: Overcooked | None = None, horizon: int = 400) -> jax.Array:
     """float32 [num_games]: sparse return of games between two networks reading ``env.obs`` (B: ``obs_b``)."""

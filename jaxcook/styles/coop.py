@@ -50,3 +50,52 @@ def make_aa_agent(network, obs: str, model_params: Sequence, archetypes: np.ndar
     stacked = jax.tree.map(lambda *x: jnp.stack(x), *model_params)
     agent = AAAgent(network=network, obs=obs, num_models=len(model_params), rule=rule, horizon=horizon, **options)
     return agent, AAParams(models=stacked, projector=simplex_projector(archetypes, dtype=np.float32))
+
+
+def train_coop_models(population_dir: str | Path, archetypes_path: str | Path, playdata_path: str | Path, config,
+                      run_dir: str | Path, seed: int = 0, chunk_updates: int = 10, log=print) -> dict:
+    """For each archetype: the closest population member, and a PPO agent trained against it (one resumable
+    run each, ``<run_dir>/archetype{k}``). Writes and returns ``<run_dir>/coop.json``."""
+    from jaxcook.evaluation.crossplay import checkpoint_paths, load_policies
+    from jaxcook.rl.ppo import PartnerSpec
+    from jaxcook.rl.runs import train_population
+    from jaxcook.styles.playdata import load_table
+
+    arch = load_archetypes(archetypes_path)
+    table, meta = load_table(playdata_path)
+    paths = checkpoint_paths([population_dir])
+    names, stacked, net, pmeta = load_policies(paths)
+    if pmeta["layout"] != config.layout:
+        raise ValueError(f"the population was trained on {pmeta['layout']}, the config says {config.layout}")
+    if meta.get("members") and list(meta["members"]) != list(names):
+        raise ValueError(f"{playdata_path} was recorded with other members than {population_dir}")
+    members, dist = closest_members(table, arch["features"], arch["archetypes"])
+    run_dir = Path(run_dir)
+    out = {"archetypes": arch["archetypes"].tolist(), "features": arch["features"], "population": str(population_dir),
+           "playdata": str(playdata_path), "models": []}
+    for k, m in enumerate(members):
+        m = int(m)
+        log(f"== archetype {k + 1}/{len(members)}: partner {names[m]} (distance {dist[k, m]:.2f})")
+        partner = PartnerSpec.of_network(net, pmeta["obs"], 1)
+        params = jax.tree.map(lambda x: x[m:m + 1], stacked)
+        res = train_population(config, [seed], run_dir / f"archetype{k}", partner=partner, partner_params=params,
+                               partner_info={"member": names[m], "path": str(paths[m]), "archetype": k},
+                               chunk_updates=chunk_updates, allow_finished=True, log=log,
+                               title=f"cooperative model for archetype {k + 1}", kind="coop")
+        final = max(res.checkpoint_paths, key=lambda key: key[1])
+        out["models"].append({"archetype": k, "partner": names[m], "partner_path": str(paths[m]),
+                              "run_dir": str(run_dir / f"archetype{k}"), "model": str(res.checkpoint_paths[final]),
+                              "final_return_with_partner": float(res.metrics["episode_return"][0, -1])})
+    (run_dir / "coop.json").write_text(json.dumps(out, indent=1))
+    return out
+
+
+def load_aa_agent(coop_json: str | Path, rule: str = "sample", **options):
+    """``(AAAgent, AAParams)`` from the ``coop.json`` of :func:`train_coop_models`."""
+    from jaxcook.evaluation.crossplay import load_policies
+
+    d = json.loads(Path(coop_json).read_text())
+    names, stacked, net, meta = load_policies([Path(m["model"]) for m in d["models"]])
+    models = [jax.tree.map(lambda x, i=i: x[i], stacked) for i in range(len(names))]
+    return make_aa_agent(net, meta["obs"], models, np.asarray(d["archetypes"]), rule=rule,
+                         horizon=int(meta["config"]["horizon"]), **options)

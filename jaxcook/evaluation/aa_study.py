@@ -1,0 +1,164 @@
+"""The AA study's evaluation: agents paired with partners they never trained with, both seatings.
+
+An *agent* or *partner* entry is ``(policy, params)`` where ``params`` is stacked on a leading axis (a group
+of models of one policy: e.g. 3 PPO_SP seeds, or 12 held-out checkpoints); every member of an agent entry
+plays every member of a partner group, in both seats, ``games`` games each, in one vmapped call per
+(agent entry, partner group). Reported per agent and partner group: the score's mean, SD, SE and coefficient
+of variation (the study's Table III), cooperation measures (collisions, the agent's idle steps and blocked
+moves per game; for the AA agent its model switches per game and the step after which its leading archetype
+stopped changing), and paired Wilcoxon signed-rank tests between agents over the (partner, seat) cells.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from jaxcook.agents.aa_agent import AAAgent
+from jaxcook.evaluation.play import play_with_stats
+
+
+def _size(params) -> int:
+    leaves = jax.tree.leaves(params)
+    return leaves[0].shape[0] if leaves else 1
+
+
+def pair_games(env_params, agent, agent_params, partner, partner_params, key, games: int, horizon: int = 400):
+    """Scores and measures of every agent member x partner member x seat: arrays [A, P, 2, games]."""
+    a, p = _size(agent_params), _size(partner_params)
+
+    def one(pa, pb, seat, k):
+        state, stats, carry = play_with_stats(env_params, agent, pa, partner, pb, k, games, seat, horizon)
+        out = {"score": state.sparse_return, **stats}
+        if isinstance(agent, AAAgent):
+            out["switches"] = carry.switches
+            out["settled_at"] = carry.settled_at
+        return out
+
+    def over_seats(pa, pb, k):
+        return jax.vmap(lambda s, kk: one(pa, pb, s, kk))(np.arange(2), jax.random.split(k, 2))
+
+    keys = jax.random.split(key, a * p).reshape(a, p, -1)
+    ap = agent_params if jax.tree.leaves(agent_params) else None
+    pp = partner_params if jax.tree.leaves(partner_params) else None
+    f = jax.vmap(lambda pa, ks: jax.vmap(lambda pb, k: over_seats(pa, pb, k), in_axes=(0 if pp is not None else None, 0))(
+        pp, ks), in_axes=(0 if ap is not None else None, 0))
+    out = jax.jit(f)(ap, keys)
+    return {k: np.asarray(v) for k, v in out.items()}
+
+
+def summarise(scores: np.ndarray) -> dict:
+    s = np.asarray(scores, np.float64).ravel()
+    mean, sd = float(s.mean()), float(s.std(ddof=1)) if s.size > 1 else 0.0
+    return {"mean": mean, "sd": sd, "se": sd / np.sqrt(s.size), "cov": sd / mean if mean > 0 else float("nan"),
+            "games": int(s.size)}
+
+
+def run_study(env_params, agents: dict, partner_groups: dict, key, games: int = 20, horizon: int = 400,
+              log=print) -> dict:
+    """``agents``/``partner_groups``: {name: (policy, stacked params)}. Returns the nested results dict."""
+    raw = {}
+    for (an, (ap, apar)), (gn, (gp, gpar)) in itertools.product(agents.items(), partner_groups.items()):
+        key, k = jax.random.split(key)
+        log(f"[aa study] {an} with {gn} ({_size(apar)} x {_size(gpar)} x 2 seats x {games} games)")
+        raw[(an, gn)] = pair_games(env_params, ap, apar, gp, gpar, k, games, horizon)
+    table = {}
+    for an in agents:
+        row = {}
+        for gn in partner_groups:
+            r = raw[(an, gn)]
+            cell = summarise(r["score"])
+            for m in ("collisions", "idle_a", "blocked_a"):
+                cell[m] = float(r[m].mean())
+            if "switches" in r:
+                cell["switches"] = float(r["switches"].mean())
+                cell["settled_at"] = float(r["settled_at"].mean())
+            row[gn] = cell
+        row["all"] = summarise(np.concatenate([raw[(an, gn)]["score"].ravel() for gn in partner_groups]))
+        table[an] = row
+    tests = paired_tests({an: np.concatenate([raw[(an, gn)]["score"].mean(axis=(0, 3)).ravel()
+                                              for gn in partner_groups]) for an in agents})
+    return {"table": table, "tests": tests, "groups": list(partner_groups), "agents": list(agents),
+            "games": games}
+
+
+def paired_tests(cells: dict[str, np.ndarray]) -> dict:
+    """Wilcoxon signed-rank test for every pair of agents over matched (partner, seat) cell means."""
+    from scipy.stats import wilcoxon
+
+    out = {}
+    for a, b in itertools.combinations(cells, 2):
+        x, y = cells[a], cells[b]
+        diff = x - y
+        if np.allclose(diff, 0):
+            p = 1.0
+        else:
+            p = float(wilcoxon(x, y, zero_method="zsplit").pvalue)
+        out[f"{a} vs {b}"] = {"mean_diff": float(diff.mean()), "p": p, "cells": int(len(x))}
+    return out
+
+
+def format_table(res: dict) -> str:
+    groups = res["groups"] + ["all"]
+    lines = [f"{'agent':18s}" + "".join(f" | {g[:26]:^26s}" for g in groups),
+             f"{'':18s}" + "".join(f" | {'mean':>6s} {'SD':>5s} {'SE':>5s} {'CoV':>5s}" for _ in groups)]
+    lines.append("-" * len(lines[0]))
+    for an, row in res["table"].items():
+        lines.append(f"{an:18s}" + "".join(
+            f" | {row[g]['mean']:6.1f} {row[g]['sd']:5.1f} {row[g]['se']:5.1f} {row[g]['cov']:5.2f}" for g in groups))
+    lines += ["", "cooperation measures per game (all partner groups): collisions, agent idle steps, agent blocked "
+              "moves; AA: model switches, step the leading archetype settled"]
+    for an, row in res["table"].items():
+        cells = [row[g] for g in res["groups"]]
+        line = (f"{an:18s} collisions {np.mean([c['collisions'] for c in cells]):6.1f}  idle "
+                f"{np.mean([c['idle_a'] for c in cells]):6.1f}  blocked {np.mean([c['blocked_a'] for c in cells]):6.1f}")
+        if "switches" in cells[0]:
+            line += (f"  switches {np.mean([c['switches'] for c in cells]):6.1f}  settled at step "
+                     f"{np.mean([c['settled_at'] for c in cells]):6.1f}")
+        lines.append(line)
+    lines += ["", "paired Wilcoxon signed-rank tests over (partner, seat) cells:"]
+    for name, t in res["tests"].items():
+        lines.append(f"  {name:40s} mean diff {t['mean_diff']:7.1f}  p = {t['p']:.3g}  ({t['cells']} cells)")
+    return "\n".join(lines)
+
+
+def plot_study(res: dict, path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    agents, groups = res["agents"], res["groups"]
+    fig, ax = plt.subplots(figsize=(max(7, 1.4 * len(agents) * len(groups) / 2), 4.5))
+    width = 0.8 / len(groups)
+    for gi, g in enumerate(groups):
+        xs = np.arange(len(agents)) + (gi - (len(groups) - 1) / 2) * width
+        ax.bar(xs, [res["table"][a][g]["mean"] for a in agents], width, yerr=[res["table"][a][g]["se"] for a in agents],
+               capsize=2, label=g)
+    ax.set_xticks(range(len(agents)))
+    ax.set_xticklabels(agents, rotation=20, ha="right")
+    ax.set_ylabel("mean sparse return per game")
+    ax.set_title("Agents with partners they never trained with")
+    ax.grid(axis="y", alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def save_study(res: dict, out_dir) -> dict:
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "aa_study.txt").write_text(format_table(res) + "\n")
+    (out / "aa_study.json").write_text(json.dumps(res, indent=1))
+    files = {"table": out / "aa_study.txt", "json": out / "aa_study.json"}
+    try:
+        plot_study(res, out / "aa_study.png")
+        files["png"] = out / "aa_study.png"
+    except ImportError:
+        pass
+    return files

@@ -1,0 +1,35 @@
+"""Cooperative models for the AA agent: for each archetype (cluster/archetypes.py), the population member whose
+mean play is closest to it, and a PPO agent trained against that member. Resumable; writes RUN_DIR/coop.json,
+from which the AA agent is built.
+
+    python train/coop.py --population runs/fcp_cramped_room/stage1 \\
+        --archetypes results/archetypes/cramped_room/archetypes.json --playdata results/playdata/cramped_room
+"""
+
+import argparse
+
+from jaxcook.rl.cli import add_ppo_args, config_from_args
+from jaxcook.styles.coop import train_coop_models
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--population", required=True, help="run directory of the population (its population/)")
+    p.add_argument("--archetypes", required=True, help="archetypes.json from cluster/archetypes.py")
+    p.add_argument("--playdata", required=True, help="the play-data table (path without suffix)")
+    p.add_argument("--run-dir", default=None, help="default: runs/coop_<layout>")
+    p.add_argument("--seed", type=int, default=0)
+    add_ppo_args(p)
+    a = p.parse_args(argv)
+    config = config_from_args(a, num_envs=a.num_envs, checkpoint_fractions=(1.0,))
+    run_dir = a.run_dir or f"runs/coop_{config.layout}"
+    out = train_coop_models(a.population, a.archetypes, a.playdata, config, run_dir, seed=a.seed,
+                            chunk_updates=a.chunk_updates)
+    for m in out["models"]:
+        print(f"archetype {m['archetype'] + 1}: partner {m['partner']}, return with it "
+              f"{m['final_return_with_partner']:.1f} -> {m['model']}")
+    print(f"wrote {run_dir}/coop.json")
+
+
+if __name__ == "__main__":
+    main()
