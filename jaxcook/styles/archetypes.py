@@ -32,8 +32,10 @@ class AAError(ValueError):
 
 
 def _project_cols(m: jax.Array) -> jax.Array:
+    """PCHA's map onto the simplex (clip at 0, renormalise each column); an all-zero column becomes uniform."""
     m = jnp.clip(m, 0.0, None)
-    return m / (m.sum(axis=0, keepdims=True) + jnp.finfo(m.dtype).eps)
+    total = m.sum(axis=0, keepdims=True)
+    return jnp.where(total > 0, m / jnp.where(total > 0, total, 1.0), 1.0 / m.shape[0])
 
 
 def _sse(sst, xctx, ctxtxc, s):
@@ -76,21 +78,27 @@ def furthest_sum(x: jax.Array, k: int, first: jax.Array, refine: int = 10) -> ja
 
 @functools.partial(jax.jit, static_argnames=("k", "max_iter", "inner"))
 def pcha(xt: jax.Array, k: int, key: jax.Array, max_iter: int = 500, tol: float = 1e-6, inner: int = 10,
-         c_init: jax.Array | None = None, s_init: jax.Array | None = None):
-    """One PCHA fit of ``xt`` [d, n] (points as columns). Returns ``(C [n, K], S [K, n], sse, iterations)``.
-    ``c_init`` [n, K] / ``s_init`` [K, n] replace the FurthestSum / random start (a warm start from fewer
+         c_init: jax.Array | None = None, s_init: jax.Array | None = None, w: jax.Array | None = None,
+         xt_c: jax.Array | None = None):
+    """One PCHA fit. ``xt`` [d, n]: the points as columns, ``w`` [n] their multiplicities (default 1);
+    ``xt_c`` [d, m]: the points archetypes are built from (default ``xt``; the convex-hull vertices suffice).
+    Returns ``(C [m, K], S [K, n], sse, iterations)`` with ``sse = sum_i w_i ||x_i - X_c C s_i||^2``.
+    ``c_init`` [m, K] / ``s_init`` [K, n] replace the FurthestSum / random start (a warm start from fewer
     archetypes: the SSE starts at that fit's and PCHA never raises it)."""
     d, n = xt.shape
     dtype = xt.dtype
-    sst = jnp.sum(xt * xt)
+    w = jnp.ones((n,), dtype) if w is None else w.astype(dtype)
+    xt_c = xt if xt_c is None else xt_c
+    m_c = xt_c.shape[1]
+    sst = jnp.sum(w * jnp.sum(xt * xt, axis=0))
+    n_eff = jnp.sum(w)
     k_first, k_s = jax.random.split(key)
-    first = jax.random.randint(k_first, (), 0, n)
+    first = jax.random.randint(k_first, (), 0, m_c)
     if c_init is None:
-        c = jax.nn.one_hot(furthest_sum(xt.T, k, first), n, dtype=dtype).T  # [n, K]
+        c = jax.nn.one_hot(furthest_sum(xt_c.T, k, first), m_c, dtype=dtype).T  # [m, K]
     else:
         c = c_init.astype(dtype)
-    xc = xt @ c
-    s = -jnp.log(jax.random.uniform(k_s, (k, n), dtype, minval=1e-12, maxval=1.0))
+    s = -jnp.log(jax.random.uniform(k_s, (k, n), dtype, minval=1e-12, maxval=1.0 - 1e-6))
     s = s / s.sum(axis=0, keepdims=True)
     if s_init is not None:
         s = s_init.astype(dtype)
@@ -101,19 +109,22 @@ def pcha(xt: jax.Array, k: int, key: jax.Array, max_iter: int = 500, tol: float 
         rise, else keep the current point and halve the step (the retry is the next inner step). No nested
         loop, so restarts vmap without masking."""
         val, sse = candidate(step)
-        ok = sse <= sse_old * accept
+        ok = (sse <= sse_old * accept) & jnp.isfinite(sse)
         val = jax.tree.map(lambda a, b: jnp.where(ok, a, b), val, current)
         return val, jnp.where(ok, sse, sse_old), jnp.where(ok, step * 1.2, step / 2.0)
 
-    def s_block(s, mu, sse, xctx, ctxtxc):
+    def sse_s(ztx, ztz, s):
+        return sst - 2.0 * jnp.sum(ztx * s * w) + jnp.sum(ztz * ((s * w) @ s.T))
+
+    def s_block(s, mu, sse, ztx, ztz):
         def one(_, st):
             s, mu, sse = st
-            g = (ctxtxc @ s - xctx) / (sst / n)
+            g = (ztz @ s - ztx) / (sst / n_eff)  # each column is its own problem: unweighted direction
             g = g - jnp.sum(g * s, axis=0, keepdims=True)
 
             def cand(m):
                 s_new = _project_cols(s - m * g)
-                return s_new, _sse(sst, xctx, ctxtxc, s_new)
+                return s_new, sse_s(ztx, ztz, s_new)
 
             s, sse, mu = line_search(mu, sse, cand, s)
             return s, mu, sse
@@ -121,48 +132,49 @@ def pcha(xt: jax.Array, k: int, key: jax.Array, max_iter: int = 500, tol: float 
         return jax.lax.fori_loop(0, inner, one, (s, mu, sse))
 
     def c_block(c, mu, sse, s):
-        xst = xt @ s.T  # [d, K]
-        sst_k = s @ s.T
-        xtxst = xt.T @ xst  # [n, K]
+        xst = xt @ (s * w).T  # [d, K]
+        sst_k = (s * w) @ s.T  # [K, K]
+        xctxst = xt_c.T @ xst  # [m, K]
 
         def one(_, st):
             c, mu, sse = st
-            xc = xt @ c
-            g = (xt.T @ (xc @ sst_k) - xtxst) / sst
+            z = xt_c @ c
+            g = (xt_c.T @ (z @ sst_k) - xctxst) / sst
             g = g - jnp.sum(g * c, axis=0, keepdims=True)
 
             def cand(m):
                 c_new = _project_cols(c - m * g)
-                xc_new = xt @ c_new
-                sse_new = sst - 2.0 * jnp.sum(xc_new * xst) + jnp.sum((xc_new.T @ xc_new) * sst_k)
-                return c_new, sse_new
+                z_new = xt_c @ c_new
+                return c_new, sst - 2.0 * jnp.sum(z_new * xst) + jnp.sum((z_new.T @ z_new) * sst_k)
 
             c, sse, mu = line_search(mu, sse, cand, c)
             return c, mu, sse
 
         return jax.lax.fori_loop(0, inner, one, (c, mu, sse))
 
-    xctx = xc.T @ xt
-    ctxtxc = xc.T @ xc
-    sse0 = _sse(sst, xctx, ctxtxc, s)
-    s, mu_s, sse = jax.lax.fori_loop(0, 25 // inner + 1, lambda i, st: s_block(*st, xctx, ctxtxc),
+    z = xt_c @ c
+    ztx, ztz = z.T @ xt, z.T @ z
+    sse0 = sse_s(ztx, ztz, s)
+    s, mu_s, sse = jax.lax.fori_loop(0, 25 // inner + 1, lambda i, st: s_block(*st, ztx, ztz),
                                      (s, jnp.asarray(1.0, dtype), sse0))
 
     def cond(st):
-        _, _, _, _, sse, sse_old, it = st
-        return (it < max_iter) & (jnp.abs(sse_old - sse) >= tol * jnp.abs(sse)) & (sse > 1e-12 * sst)
+        _, _, mu_c, mu_s, sse, sse_old, it = st
+        # an iteration whose every step was rejected (steps still shrinking) is not convergence
+        stalled = (sse == sse_old) & (jnp.maximum(mu_c, mu_s) > 1e-30)
+        moving = (jnp.abs(sse_old - sse) >= tol * jnp.abs(sse)) | stalled
+        return (it < max_iter) & moving & (sse > 1e-12 * sst)
 
     def body(st):
         c, s, mu_c, mu_s, sse, _, it = st
         sse_old = sse
         c, mu_c, sse = c_block(c, mu_c, sse, s)
-        xc = xt @ c
-        s, mu_s, sse = s_block(s, mu_s, sse, xc.T @ xt, xc.T @ xc)
+        z = xt_c @ c
+        s, mu_s, sse = s_block(s, mu_s, sse, z.T @ xt, z.T @ z)
         return c, s, mu_c, mu_s, sse, sse_old, it + 1
 
     st = (c, s, jnp.asarray(1.0, dtype), mu_s, sse, sse + 2 * jnp.abs(sse) + 1.0, 0)
     c, s, _, _, sse, _, it = jax.lax.while_loop(cond, body, st)
-    # the final S is the exact convex projection of each point on the archetypes
     return c, s, sse, it
 
 
@@ -178,6 +190,8 @@ class AAFit:
     explained_variance: float  # centred: 1 - RSS / ||X - mean||^2
     iterations: int
     restart_rss: np.ndarray  # [R] residual of every restart (data units)
+    hull_c: np.ndarray  # [m, K] the fit over the hull vertices (for warm starts)
+    unique_s: np.ndarray  # [K, u] weights of the distinct points (for warm starts)
 
 
 def _check_data(x) -> np.ndarray:
@@ -206,44 +220,71 @@ def _prepare(x: np.ndarray, scale: str):
     return xc / unit, mean, unit
 
 
+def _hull_vertices(u: np.ndarray) -> np.ndarray:
+    """Indices of the convex-hull vertices of ``u`` [n, d] (all points when qhull cannot help)."""
+    n, d = u.shape
+    if n <= d + 1 or d < 2 or d > 6:
+        return np.arange(n)
+    try:
+        from scipy.spatial import ConvexHull
+
+        return np.sort(ConvexHull(u).vertices)
+    except Exception:  # flat (lower-dimensional) data, or scipy missing: use every point
+        return np.arange(n)
+
+
 def fit_archetypes(x, k: int, restarts: int = 8, max_iter: int = 500, tol: float = 1e-6, scale: str = "global",
                    seed: int = 0, warm_start: AAFit | None = None) -> AAFit:
     """Fit K archetypes to ``x`` [n, d]; keeps the best of ``restarts`` vmapped PCHA runs (plus, given a fit with
-    fewer archetypes, one run started from its archetypes and the points farthest from them)."""
+    fewer archetypes, one run started from its archetypes and the points farthest from them).
+
+    The problem is reduced exactly before fitting: repeated rows become one weighted point, and archetypes are
+    built from the convex hull's vertices only (every convex combination of the data is one of them)."""
     x = _check_data(x)
     n, d = x.shape
     if not 1 <= k <= n:
         raise AAError(f"K={k} archetypes need 1 <= K <= the number of points ({n})")
     z, mean, unit = _prepare(x, scale)
+    uniq, first, inverse, counts = np.unique(z, axis=0, return_index=True, return_inverse=True, return_counts=True)
+    inverse = inverse.reshape(-1)
+    hull = _hull_vertices(uniq)
+    if k > len(hull):  # more archetypes than hull vertices: let every distinct point be a candidate
+        hull = np.arange(len(uniq))
+    if k > len(hull):
+        raise AAError(f"K={k} archetypes need at least K distinct points; the data have {len(uniq)}")
     with jax.enable_x64(True):
-        zt = jnp.asarray(z.T, jnp.float64)
+        ut = jnp.asarray(uniq.T, jnp.float64)
+        ct = jnp.asarray(uniq[hull].T, jnp.float64)
+        wts = jnp.asarray(counts, jnp.float64)
+        fit = lambda kk, **kw: pcha(ut, k, kk, max_iter=max_iter, tol=tol, w=wts, xt_c=ct, **kw)  # noqa: E731
         keys = jax.random.split(jax.random.PRNGKey(seed), restarts)
-        c, s, sse, it = jax.vmap(lambda kk: pcha(zt, k, kk, max_iter=max_iter, tol=tol))(keys)
+        c, s, sse, it = jax.vmap(fit)(keys)
         c, s, sse, it = (np.asarray(v) for v in (c, s, sse, it))
-        if warm_start is not None and 0 < warm_start.k < k:
-            c0 = warm_start.coefs.T  # [n, K0]
-            resid = np.sum((z - warm_start.weights @ (warm_start.coefs @ z)) ** 2, axis=1)
-            extra = np.argsort(-resid)[: k - warm_start.k]  # the worst-explained points start the new archetypes
-            c0 = np.concatenate([c0, np.eye(n)[:, extra]], axis=1)
-            s0 = np.concatenate([warm_start.weights.T, np.zeros((k - warm_start.k, n))], axis=0)
-            cw, sw, ssew, itw = pcha(zt, k, keys[0], max_iter=max_iter, tol=tol, c_init=jnp.asarray(c0),
-                                     s_init=jnp.asarray(s0))
-            c = np.concatenate([c, np.asarray(cw)[None]])
+        if warm_start is not None and 0 < warm_start.k < k and warm_start.hull_c.shape[0] == len(hull):
+            z0 = warm_start.hull_c.T @ uniq[hull]  # previous archetypes, fitted space
+            resid = np.sum((uniq[hull] - np.asarray(simplex_lstsq(jnp.asarray(uniq[hull]), jnp.asarray(z0))) @ z0) ** 2, 1)
+            extra = np.argsort(-resid)[: k - warm_start.k]  # the worst-explained vertices start the new ones
+            c0 = np.concatenate([warm_start.hull_c, np.eye(len(hull))[:, extra]], axis=1)
+            s0 = np.concatenate([warm_start.unique_s, np.zeros((k - warm_start.k, len(uniq)))], axis=0)
+            cw, sw, ssew, itw = fit(keys[0], c_init=jnp.asarray(c0), s_init=jnp.asarray(s0))
+            c, s = np.concatenate([c, np.asarray(cw)[None]]), np.concatenate([s, np.asarray(sw)[None]])
             sse = np.concatenate([sse, np.asarray(ssew)[None]])
             it = np.concatenate([it, np.asarray(itw)[None]])
     best = int(np.argmin(sse))
-    arche = c[best].T @ x  # [K, d] convex combinations of the original points
+    hull_c = c[best]  # [m, K]
+    coefs = np.zeros((k, n))
+    coefs[:, first[hull]] = hull_c.T  # each archetype as a mixture of (first occurrences of) data points
+    arche = coefs @ x  # [K, d] in the data's units
     # the weights of each point: exact simplex projection on the archetypes (in the fitted, scaled space)
     with jax.enable_x64(True):
-        w = np.asarray(simplex_lstsq(jnp.asarray(z), jnp.asarray(c[best].T @ z)))
-    recon = w @ arche
-    rss = float(np.sum((x - recon) ** 2))
+        w_u = np.asarray(simplex_lstsq(jnp.asarray(uniq), jnp.asarray(hull_c.T @ uniq[hull])))
+    w = w_u[inverse]
+    rss = float(np.sum((x - w @ arche) ** 2))
     tss = float(np.sum((x - mean) ** 2))
-    scale2 = (unit**2)
-    restart_rss = np.asarray(sse) * (float(np.mean(scale2)) if scale == "global" else 1.0)
-    return AAFit(k=k, archetypes=arche, weights=w, coefs=c[best].T, rss=rss,
+    restart_rss = np.asarray(sse) * (float(unit[0] ** 2) if scale == "global" else 1.0)
+    return AAFit(k=k, archetypes=arche, weights=w, coefs=coefs, rss=rss,
                  explained_variance=1.0 - rss / tss if tss > 0 else 1.0, iterations=int(it[best]),
-                 restart_rss=restart_rss)
+                 restart_rss=restart_rss, hull_c=hull_c, unique_s=w_u.T)
 
 
 class ArchetypalAnalysis:
