@@ -21,11 +21,14 @@ def main(argv=None):
     p.add_argument("--runs", default="runs/hp", help="root of <layout>/sp and <layout>/ppo_bc (default: %(default)s)")
     p.add_argument("--bc-root", default="runs/bc", help="BC models from train/bc.py (default: %(default)s)")
     p.add_argument("--games", type=int, default=100, help="games per seating and agent (default: %(default)s)")
+    p.add_argument("--sp-name", default="sp", help="run folder of PPO_SP under <runs>/<layout> (default: sp)")
+    p.add_argument("--ppo-bc-name", default="ppo_bc", help="run folder of PPO_BC under <runs>/<layout> (default: ppo_bc)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="results/human_proxy", help="output folder (default: %(default)s)")
     a = p.parse_args(argv)
     t0 = time.time()
-    results = evaluate_all([canonical_name(x) for x in a.layouts], a.runs, a.bc_root, games=a.games, seed=a.seed)
+    results = evaluate_all([canonical_name(x) for x in a.layouts], a.runs, a.bc_root, games=a.games, seed=a.seed,
+                           sp_name=a.sp_name, ppo_bc_name=a.ppo_bc_name)
     files = save_report(results, a.out)
     print(compare_table(results))
     for lay, checks in headline_checks(results).items():

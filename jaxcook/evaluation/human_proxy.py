@@ -176,11 +176,11 @@ def save_report(results: dict[str, dict], out_dir: str | Path) -> dict[str, Path
 
 
 def evaluate_all(layouts: Sequence[str], runs_root: str | Path, bc_root: str | Path, games: int = 100,
-                 seed: int = 0, log=print) -> dict[str, dict]:
-    """Every layout that has ``<runs_root>/<layout>/sp`` and ``<runs_root>/<layout>/ppo_bc``."""
+                 seed: int = 0, log=print, sp_name: str = "sp", ppo_bc_name: str = "ppo_bc") -> dict[str, dict]:
+    """Every layout, from ``<runs_root>/<layout>/<sp_name>`` and ``<runs_root>/<layout>/<ppo_bc_name>``."""
     results = {}
     for lay in layouts:
-        sp, bc = Path(runs_root, lay, "sp"), Path(runs_root, lay, "ppo_bc")
+        sp, bc = Path(runs_root, lay, sp_name), Path(runs_root, lay, ppo_bc_name)
         missing = [str(d) for d in (sp, bc) if not (d / "population").exists()]
         if missing:
             raise EvalError(f"{lay}: no trained agents in {missing} (train them with train/selfplay.py and "
