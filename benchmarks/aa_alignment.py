@@ -1,7 +1,7 @@
 """Cost of the AA agent's online alignment against a plain PPO policy step, in a vmapped rollout.
 
 Both rollouts play N cramped_room games for T steps (jitted lax.scan): a PPO policy (the default MLP on the
-featurized96 observation) against a scripted-free random partner, and the same with the AA agent's alignment
+featurized96 observation) against a random partner, and the same with the AA agent's alignment
 (partner features from the event counters, time scaling, exact simplex weights against K archetypes) computed
 every step on top. The difference is the alignment's cost; printed as a ratio of the plain rollout's time.
 Both return the final state, so the simulator's event counters are computed in both (a PPO rollout that drops
@@ -20,7 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxcook.agents.aa_agent import AAAgent, AAParams, partner_features
+from jaxcook.agents.aa_agent import partner_features
 from jaxcook.env import Overcooked, make_params
 from jaxcook.rl.networks import make_network
 from jaxcook.styles.simplex import project, simplex_projector
@@ -39,7 +39,6 @@ def main(argv=None):
     pparams = net.init(jax.random.PRNGKey(0), jnp.zeros((1, 96)))
     rng = np.random.default_rng(0)
     proj = simplex_projector(rng.uniform(0, 30, (a.k, 4)), dtype=np.float32)
-    agent = AAAgent(network=net, obs="featurized96", num_models=a.k)
     n = a.envs
 
     def rollout(with_alignment: bool):
@@ -85,8 +84,6 @@ def main(argv=None):
     print(json.dumps({"machine": platform.processor() or platform.machine(), "cpus": jax.device_count(),
                       "jax": jax.__version__, "envs": n, "k": a.k, **{k: v["median_s"] for k, v in out.items()},
                       "alignment_fraction": ratio}))
-    # AAParams/agent are the objects the AA agent uses; keep them referenced for the reader
-    _ = (agent, AAParams)
 
 
 if __name__ == "__main__":
