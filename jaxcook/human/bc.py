@@ -28,6 +28,7 @@ from jaxcook.env import Overcooked, make_params
 from jaxcook.env.interop import state_from_arrays
 from jaxcook.human.data import LayoutTransitions
 from jaxcook.io.checkpoints import load_checkpoint, read_metadata, save_checkpoint
+from jaxcook.io.config import build_config
 from jaxcook.rl.networks import make_network
 
 
@@ -63,17 +64,9 @@ class BCConfig:
         return self
 
 
-_FIELDS = {f.name for f in dataclasses.fields(BCConfig)}
-
-
 def bc_config(**overrides) -> BCConfig:
-    unknown = set(overrides) - _FIELDS
-    if unknown:
-        raise ValueError(f"unknown BC config key(s) {sorted(unknown)}; known: {sorted(_FIELDS)}")
-    for name in ("hidden", "checkpoint_fractions"):
-        if name in overrides:
-            overrides[name] = tuple(overrides[name])
-    return BCConfig(**overrides).validate()
+    """A validated :class:`BCConfig`; an unknown key raises ValueError naming it."""
+    return build_config(BCConfig, "BC", overrides)
 
 
 @dataclasses.dataclass

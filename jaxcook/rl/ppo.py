@@ -25,6 +25,7 @@ from flax import struct
 
 from jaxcook.agents.policy import NetworkPolicy
 from jaxcook.env import Overcooked, make_params
+from jaxcook.io.config import build_config
 from jaxcook.rl.networks import make_network
 
 
@@ -92,18 +93,9 @@ class PPOConfig:
         return self
 
 
-_CONFIG_FIELDS = {f.name for f in dataclasses.fields(PPOConfig)}
-
-
 def ppo_config(**overrides) -> PPOConfig:
     """A validated :class:`PPOConfig`; an unknown key raises ValueError naming it."""
-    unknown = set(overrides) - _CONFIG_FIELDS
-    if unknown:
-        raise ValueError(f"unknown PPO config key(s) {sorted(unknown)}; known: {sorted(_CONFIG_FIELDS)}")
-    for name in ("hidden", "checkpoint_fractions", "self_play_mix"):
-        if name in overrides:
-            overrides[name] = tuple(overrides[name])
-    return PPOConfig(**overrides).validate()
+    return build_config(PPOConfig, "PPO", overrides)
 
 
 @dataclasses.dataclass(frozen=True)
