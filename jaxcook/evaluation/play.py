@@ -22,30 +22,8 @@ def _observers(*policies: Policy) -> dict:
 
 def play(params: EnvParams, policy_a: Policy, params_a, policy_b: Policy, params_b, key, num_games: int,
          seat_a: int, horizon: int = 400) -> State:
-    """The final states of ``num_games`` games of ``horizon`` steps with A in seat ``seat_a`` (static 0/1)."""
-    n = num_games
-    observe = _observers(policy_a, policy_b)
-    env = Overcooked()
-    seats_a = jnp.full((n,), seat_a, jnp.int32)
-    seats_b = 1 - seats_a
-
-    def body(carry, _):
-        state, ca, cb, key = carry
-        key, ka, kb = jax.random.split(key, 3)
-        obs = {name: jax.vmap(fn, in_axes=(0, None))(state, params) for name, fn in observe.items()}
-        oa = obs[policy_a.obs][:, seat_a] if policy_a.obs is not None else None
-        ob = obs[policy_b.obs][:, 1 - seat_a] if policy_b.obs is not None else None
-        act_a, ca = policy_a.act(params_a, oa, state, seats_a, ca, ka, params)
-        act_b, cb = policy_b.act(params_b, ob, state, seats_b, cb, kb, params)
-        joint = jnp.stack([act_a, act_b], -1) if seat_a == 0 else jnp.stack([act_b, act_a], -1)
-        state, _ = jax.vmap(env.step_env, in_axes=(0, 0, None))(state, joint.astype(jnp.int32), params)
-        return (state, ca, cb, key), None
-
-    key, k0 = jax.random.split(key)
-    _, state = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(k0, n), params)
-    carry = (state, policy_a.init_carry(n), policy_b.init_carry(n), key)
-    (state, _, _, _), _ = jax.lax.scan(body, carry, None, length=horizon)
-    return state
+    """The final states of ``num_games`` games of ``horizon`` steps with A in seat ``seat_a``."""
+    return play_with_stats(params, policy_a, params_a, policy_b, params_b, key, num_games, seat_a, horizon)[0]
 
 
 def play_with_stats(params: EnvParams, policy_a: Policy, params_a, policy_b: Policy, params_b, key,
