@@ -27,13 +27,17 @@ def play(params: EnvParams, policy_a: Policy, params_a, policy_b: Policy, params
 
 
 def play_with_stats(params: EnvParams, policy_a: Policy, params_a, policy_b: Policy, params_b, key,
-                    num_games: int, seat_a: int, horizon: int = 400):
+                    num_games: int, seat_a: int, horizon: int = 400, record=None):
     """Like :func:`play`, plus per-game cooperation measures and A's final memory:
     ``(final states, {"collisions", "idle_a", "blocked_a"}: int32 [games], carry_a)``.
 
     collisions: steps where both players' moves were cancelled by a collision; idle_a: steps A chose STAY;
     blocked_a: steps A chose a move and did not change position (a wall, a counter or the partner in the way;
     turning to face a counter counts). ``seat_a`` may be traced (vmap over seatings).
+
+    ``record(state, joint_action, info, params) -> array`` (one game, jit-able), if given, is summed over the
+    steps of every game and returned as ``stats["record"]`` (e.g. the style counters of
+    :mod:`jaxcook.styles.features`).
     """
     n = num_games
     observe = _observers(policy_a, policy_b)
@@ -54,16 +58,25 @@ def play_with_stats(params: EnvParams, policy_a: Policy, params_a, policy_b: Pol
         new, info = jax.vmap(env.step_env, in_axes=(0, 0, None))(state, joint.astype(jnp.int32), params)
         moved = jnp.any(jnp.take(new.pos, seat_a, axis=1) != jnp.take(state.pos, seat_a, axis=1), axis=-1)
         is_move = act_a < 4
-        stats = {"collisions": stats["collisions"] + info.collided.astype(jnp.int32),
+        stats = {**stats, "collisions": stats["collisions"] + info.collided.astype(jnp.int32),
                  "idle_a": stats["idle_a"] + (act_a == 4).astype(jnp.int32),
                  "blocked_a": stats["blocked_a"] + (is_move & ~moved).astype(jnp.int32)}
+        if record is not None:
+            stats["record"] = stats["record"] + jax.vmap(record, in_axes=(0, 0, 0, None))(
+                state, joint.astype(jnp.int32), info, params)
         return (new, ca, cb, key, stats), None
 
     key, k0 = jax.random.split(key)
     _, state = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(k0, n), params)
     zeros = jnp.zeros((n,), jnp.int32)
-    carry = (state, policy_a.init_carry(n), policy_b.init_carry(n), key,
-             {"collisions": zeros, "idle_a": zeros, "blocked_a": zeros})
+    stats0 = {"collisions": zeros, "idle_a": zeros, "blocked_a": zeros}
+    if record is not None:
+        _, info0 = jax.eval_shape(lambda s: jax.vmap(env.step_env, in_axes=(0, 0, None))(
+            s, jnp.zeros((n, 2), jnp.int32), params), state)
+        shape = jax.eval_shape(jax.vmap(record, in_axes=(0, 0, 0, None)), state, jnp.zeros((n, 2), jnp.int32),
+                               info0, params)
+        stats0["record"] = jnp.zeros(shape.shape, shape.dtype)
+    carry = (state, policy_a.init_carry(n), policy_b.init_carry(n), key, stats0)
     (state, ca, _, _, stats), _ = jax.lax.scan(body, carry, None, length=horizon)
     return state, stats, ca
 

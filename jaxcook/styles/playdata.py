@@ -100,7 +100,7 @@ def save_table(table: dict[str, np.ndarray], path: str | Path, metadata: dict) -
         for r in range(n):
             f.write(",".join(str(table[c][r]) for c in cols) + "\n")
     np.savez(path.with_suffix(".npz"), **{c: (v.astype(str) if v.dtype == object else v) for c, v in table.items()})
-    meta = {**metadata, "rows": n, "columns": cols, "features": list(STUDY_FEATURES)}
+    meta = {"features": list(STUDY_FEATURES), **metadata, "rows": n, "columns": cols}
     path.with_suffix(".json").write_text(json.dumps(meta, indent=1))
     return {"csv": path.with_suffix(".csv"), "npz": path.with_suffix(".npz"), "json": path.with_suffix(".json")}
 

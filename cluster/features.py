@@ -1,0 +1,53 @@
+"""Player-style features of the 2019 human trials (every player of every trial, both splits, five layouts),
+and optionally of agents' games, in one table; plus the per-layout normaliser fitted on the people.
+
+    python cluster/features.py                                  # -> results/styles/human.{csv,npz,json}
+    python cluster/features.py --agents runs/fcp_cramped_room/stage1 --games 50
+
+Agents (``--agents``: run directories with a population/) play ``--games`` games with themselves on their
+layout; their rows land in the same table (source = the checkpoint's name), normalised with the people's
+ranges.
+"""
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from jaxcook.human.data import load_human_data
+from jaxcook.styles.features import RAW_FEATURES, StyleNormalizer, StyleTable, human_style_table, save_style_table
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--splits", default="train,test", help="human-data splits to read (default: %(default)s)")
+    p.add_argument("--agents", nargs="*", default=[], help="run directories whose population/ plays too")
+    p.add_argument("--games", type=int, default=50, help="self-play games per agent (default: %(default)s)")
+    p.add_argument("--horizon", type=int, default=400)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default="results/styles/human", help="output path without suffix (default: %(default)s)")
+    a = p.parse_args(argv)
+    t0 = time.time()
+    tables = [human_style_table(load_human_data(split)) for split in a.splits.split(",")]
+    human = StyleTable.concat(tables)
+    print(f"{len(human)} human players ({len(human) // 2} trials) in {time.time() - t0:.1f}s")
+    normalizer = StyleNormalizer.fit(human)
+    table = human
+    if a.agents:
+        from jaxcook.styles.features import agent_style_table  # noqa: I001
+
+        table = StyleTable.concat([human, agent_style_table(a.agents, a.games, a.horizon, a.seed)])
+    files = save_style_table(table, a.out, {"splits": a.splits, "agents": a.agents, "games": a.games})
+    Path(a.out).with_suffix(".normalizer.json").write_text(json.dumps(normalizer.to_json(), indent=1))
+    print(f"-> {files['csv']} ({len(table)} rows), normaliser {Path(a.out).with_suffix('.normalizer.json')}")
+    print(f"{'feature':26s}" + "".join(f"{lay[:12]:>13s}" for lay in normalizer.layouts))
+    for i, name in enumerate(RAW_FEATURES):
+        means = [human.raw[human.layout == lay, i].mean() for lay in normalizer.layouts]
+        print(f"{name:26s}" + "".join(f"{m:13.3f}" for m in means))
+    print(f"{'score':26s}" + "".join(f"{np.mean(human.score[human.layout == lay]):13.1f}" for lay in normalizer.layouts))
+
+
+if __name__ == "__main__":
+    main()

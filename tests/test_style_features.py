@@ -1,0 +1,143 @@
+"""Style features: hand-counted tiny trajectories, human replay against the recorded score, rollout counters
+against the simulator's own event log, and bad input."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxcook.agents.policy import RandomPolicy
+from jaxcook.env import Action, Obj, make_params, reset_state, transition
+from jaxcook.styles.features import (C, COUNTERS, RAW_FEATURES, STYLE_FEATURES, StyleDataError, StyleNormalizer,
+                                     StyleTable, human_style_counts, play_style_counts, raw_features,
+                                     rollout_style_table, step_counts)
+
+N, S, E, W, STAY, I = (int(a) for a in Action)
+# cramped_room:  y0 X X P X X  /  y1 O . . 2 O  /  y2 X 1 . . X  /  y3 X D X S X   (positions are (x, y))
+PARAMS = make_params("cramped_room")
+
+
+@jax.jit
+def _counts(s0, acts):
+    def body(s, a):
+        nxt, info = transition(s, a, PARAMS)
+        return nxt, step_counts(s, a, info, PARAMS)
+
+    _, per_step = jax.lax.scan(body, s0, acts)
+    return per_step
+
+
+def run(s0, p0, p1):
+    per_step = np.asarray(_counts(s0, jnp.asarray(np.stack([p0, p1], 1), jnp.int32)))  # [T, 2, C]
+    total = per_step.sum(0)
+    feats = np.asarray(raw_features(total))
+    return per_step, {n: total[:, i] for i, n in enumerate(COUNTERS)}, {n: feats[:, i] for i, n in enumerate(RAW_FEATURES)}
+
+
+def test_fetch_and_pot_hand_counted():
+    s0 = reset_state(jax.random.PRNGKey(0), PARAMS)
+    assert s0.pos.tolist() == [[1, 2], [3, 1]] and int(s0.dir[0]) == 0  # P0 faces north
+    # P0: north to (1,1), turn west to the onion dispenser, take an onion, east to (2,1), face the pot, put it in
+    per_step, c, f = run(s0, [N, W, I, E, N, I], [STAY] * 6)
+    assert c["steps"].tolist() == [6, 6]
+    assert c["button"].tolist() == [6, 0] and c["interact"].tolist() == [2, 0]
+    assert c["grab_ingredient"].tolist() == [1, 0] and c["pot_ingredient"].tolist() == [1, 0]
+    assert c["hold_ingredient"].tolist() == [3, 0]  # holding in the states before steps 4, 5, 6
+    assert c["drop_ingredient"].tolist() == [0, 0]
+    assert c["next_to_partner"].tolist() == [2, 2]  # (2,1) next to (3,1) before steps 5 and 6
+    assert c["pot_empty"].tolist() == [6, 6]  # the onion lands after the last pre-step state
+    assert c["cooking"].tolist() == [0, 0] and c["team_points"].tolist() == [0, 0]
+    # the nearest station: from (1,2) facing N the dish dispenser below is turn + interact = 2; from (1,1)
+    # facing W the onion dispenser is one INTERACT away
+    assert per_step[0, 0, C["dist_to_object"]] == 2 and per_step[2, 0, C["dist_to_object"]] == 1
+    assert f["activity"][0] == pytest.approx(1.0) and f["interactivity"][0] == pytest.approx(2 / 6)
+    assert f["stress"][0] == pytest.approx(3.0) and f["activity"][1] == 0 and f["stress"][1] == 0
+    assert f["grab_ingredient"][0] == pytest.approx(100 / 6)
+    assert f["ingredient_in_pot"][0] == 1.0 and f["ingredient_hold_time"][0] == 3.0
+    assert f["hold_ingredient"][0] == pytest.approx(0.5) and f["hold_object"][0] == pytest.approx(0.5)
+    assert f["next_to_partner"].tolist() == pytest.approx([1 / 3, 1 / 3]) and f["empty_pot"][0] == 1.0
+
+
+def _ready_soup_state():
+    """P0 at (2,1) facing the pot with a dish, a ready 3-onion soup in the pot; P1 at (1,2) facing the dish
+    dispenser (1,3), empty-handed."""
+    s = reset_state(jax.random.PRNGKey(0), PARAMS)
+    return s.replace(
+        pos=jnp.array([[2, 1], [1, 2]], jnp.int32), dir=jnp.array([0, 1], jnp.int32),
+        held=jnp.array([Obj.DISH, Obj.NONE], jnp.int32),
+        obj=s.obj.at[0, 2].set(Obj.SOUP), soup_onions=s.soup_onions.at[0, 2].set(3),
+        soup_tick=s.soup_tick.at[0, 2].set(20))
+
+
+def test_plate_deliver_and_dish_handling_hand_counted():
+    # P0: plate the soup, down to (2,2), east to (3,2), face the window, deliver, wait
+    # P1: take a dish (the soup is ready), wait, face the counter (0,2), put the dish down, wait, take it back
+    _, c, f = run(_ready_soup_state(), [I, S, E, S, I, STAY], [I, STAY, W, I, STAY, I])
+    assert c["grab_soup"].tolist() == [1, 0] and c["deliver"].tolist() == [1, 0]
+    assert c["hand_in_points"].tolist() == [20, 0] and c["team_points"].tolist() == [20, 20]
+    assert c["grab_dish"].tolist() == [0, 2] and c["drop_dish"].tolist() == [0, 1]
+    assert c["dish_while_cooking"].tolist() == [0, 1]  # only the first dish: the pot is empty for the second
+    assert c["hold_soup"].tolist() == [4, 0] and c["hold_dish"].tolist() == [1, 3]
+    assert c["button"].tolist() == [5, 4] and c["interact"].tolist() == [2, 3]
+    assert c["next_to_partner"].tolist() == [1, 1]  # (2,2) beside (1,2) before step 3
+    assert c["pot_empty"].tolist() == [5, 5] and c["cooking"].tolist() == [0, 0]
+    assert f["soup_delivery"].tolist() == [1.0, 0.0]
+    assert f["put_down_efficiency"].tolist() == [1.0, 0.0]
+    assert f["efficient_plate_grabbing"].tolist() == [0.0, 0.5]
+    assert f["efficiency"].tolist() == pytest.approx([4.0, 5.0]) and f["stress"].tolist() == pytest.approx([2.5, 4 / 3])
+    assert f["hand_in_points"][0] == pytest.approx(2000 / 6) and f["drop_soup"].tolist() == [0, 0]
+
+
+def test_cooking_counters_and_actions_while_cooking():
+    s = _ready_soup_state()
+    s = s.replace(soup_tick=s.soup_tick.at[0, 2].set(5), held=jnp.array([Obj.NONE, Obj.NONE], jnp.int32))
+    _, c, f = run(s, [STAY, E, STAY, STAY], [STAY] * 4)  # cooking ticks 5..8 < 20: cooking every step
+    assert c["cooking"].tolist() == [4, 4] and c["button_while_cooking"].tolist() == [1, 0]
+    assert f["actions_while_cooking"].tolist() == [0.25, 0.0] and c["pot_empty"].tolist() == [0, 0]
+
+
+def test_rollout_counters_agree_with_the_event_log():
+    policy = RandomPolicy()
+    final, counts = jax.jit(lambda k: play_style_counts(PARAMS, policy, (), policy, (), k, 8, 0, 120))(
+        jax.random.PRNGKey(3))
+    counts, ev = np.asarray(counts), np.asarray(final.event_counts)
+    from jaxcook.env.types import Event
+
+    assert counts.shape == (8, 2, len(COUNTERS))
+    np.testing.assert_array_equal(counts[..., C["steps"]], 120)
+    np.testing.assert_array_equal(counts[..., C["grab_ingredient"]], ev[..., Event.ONION_PICKUP] + ev[..., Event.TOMATO_PICKUP])
+    np.testing.assert_array_equal(counts[..., C["pot_ingredient"]], ev[..., Event.POTTING_ONION])
+    np.testing.assert_array_equal(counts[..., C["grab_dish"]], ev[..., Event.DISH_PICKUP])
+    np.testing.assert_array_equal(counts[..., C["team_points"]][:, 0], np.asarray(final.sparse_return))
+    assert counts[..., C["button"]].min() > 0  # random play presses buttons
+    table = rollout_style_table("random", "cramped_room", final.sparse_return, counts)
+    assert len(table) == 16 and np.isfinite(table.raw).all()
+    with pytest.raises(StyleDataError, match="too short"):
+        rollout_style_table("random", "cramped_room", final.sparse_return, counts, min_steps=200)
+
+
+def test_human_replay_reproduces_the_recorded_score(human_data):
+    trans = human_data["train"]["cramped_room"]
+    table = human_style_counts(trans, source="human:train")
+    assert len(table) == 2 * len(trans.trial_ids)
+    np.testing.assert_array_equal(table.counts[:, C["team_points"]], table.score)  # every soup accounted for
+    per_trial = {t: (trans.trial == t).sum() for t in trans.trial_ids}
+    np.testing.assert_array_equal(table.counts[:, C["steps"]], [per_trial[g] for g in table.game])
+    # the two seats of a trial deliver the trial's soups between them
+    both = table.counts[:, C["hand_in_points"]].reshape(-1, 2).sum(1)
+    np.testing.assert_array_equal(both, table.score[::2])
+    assert np.isfinite(table.raw).all()
+    norm = StyleNormalizer.fit(table)
+    x = norm.transform(table)
+    assert x.shape == (len(table), len(STYLE_FEATURES))
+    assert x[:, : len(RAW_FEATURES)].min() == 0.0 and x[:, : len(RAW_FEATURES)].max() <= 1.0
+    again = StyleNormalizer.from_json(norm.to_json()).transform(table)
+    np.testing.assert_array_equal(x, again)
+    cols = StyleTable.from_columns(table.to_columns())
+    np.testing.assert_allclose(cols.raw, table.raw, rtol=1e-6)
+    short = trans.select(trans.trial == trans.trial_ids[0])
+    short = short.select(np.arange(10))
+    with pytest.raises(StyleDataError, match="trial .* has 10 steps, too short"):
+        human_style_counts(short)
+    with pytest.raises(StyleDataError, match="no normalisation for layout"):
+        norm.transform(StyleTable.from_columns({**table.to_columns(), "layout": np.full(len(table), "ring")}))
