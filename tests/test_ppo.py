@@ -9,7 +9,8 @@ import pytest
 
 from jaxcook.io.checkpoints import CheckpointError, load_checkpoint, read_metadata, save_checkpoint
 from jaxcook.rl.networks import make_network
-from jaxcook.rl.ppo import PartnerSpec, Transition, gae, make_train, ppo_config, ppo_loss, shaping_factor
+from jaxcook.rl.ppo import (PartnerSpec, Transition, gae, make_train, ppo_config, ppo_loss, scheduled_partner,
+                            shaping_factor)
 from jaxcook.rl.runs import RunError, train_population
 
 
@@ -219,6 +220,39 @@ def test_partner_play_runs_and_uses_partners(tiny_run):
     assert set(np.asarray(ts.seat).tolist()) <= {0, 1} and sorted(np.asarray(ts.partner_perm).tolist()) == [0, 1, 2, 3]
     with pytest.raises(ValueError, match="partner_params are required"):
         chunk(ts, 1)
+
+
+def test_scheduled_partner_order():
+    order = lambda u, p, r: [int(scheduled_partner(i, u, p, r)) for i in range(u)]  # noqa: E731
+    assert order(8, 4, 1) == [0, 0, 1, 1, 2, 2, 3, 3]  # block: each once, one consecutive block
+    assert order(8, 2, 2) == [0, 0, 1, 1, 0, 0, 1, 1]  # cycle: in turn, revisited
+    assert order(10, 3, 1) == [0, 0, 0, 0, 1, 1, 1, 2, 2, 2]  # uneven split: blocks of 3-4 in order
+    assert order(7, 7, 1) == list(range(7))
+
+
+def test_partner_schedules_play_the_scheduled_partner(tiny_run):
+    """Block: partners 0..3 in order, one update each; the trained partner (index 1) is the one that cooks."""
+    cfg, _, result = tiny_run
+    trained = result.checkpoints[max(result.checkpoints)]
+    rand = [result.network.init(jax.random.PRNGKey(i), jnp.zeros((1, 96), jnp.int8)) for i in range(3)]
+    pop = jax.tree.map(lambda *x: jnp.stack(x), rand[0], trained, rand[1], rand[2])
+    partner = PartnerSpec.of_network(result.network, cfg.obs, 4)
+    block_cfg = ppo_config(**{**TINY_CFG, "total_env_steps": 8 * 100 * 4, "partner_schedule": "block"})
+    init, chunk, _ = make_train(block_cfg, partner)
+    _, m, _ = jax.jit(chunk, static_argnums=1)(jax.jit(init)(jax.random.PRNGKey(3)), 4, pop)
+    assert np.asarray(m["partner"]).tolist() == [0, 1, 2, 3]
+    shaped = np.asarray(m["shaped_per_game"])
+    assert shaped[1] > 2 * np.mean(shaped[[0, 2, 3]])  # 4.75 vs 1.75 at these seeds
+    cyc_cfg = ppo_config(**{**TINY_CFG, "total_env_steps": 8 * 100 * 8, "partner_schedule": "cycle",
+                            "partner_rounds": 2})
+    init, chunk, _ = make_train(cyc_cfg, partner)
+    _, m, _ = jax.jit(chunk, static_argnums=1)(jax.jit(init)(jax.random.PRNGKey(3)), 8, pop)
+    assert np.asarray(m["partner"]).tolist() == [0, 1, 2, 3, 0, 1, 2, 3]
+    with pytest.raises(ValueError, match="needs >= 8 updates"):
+        make_train(ppo_config(**{**TINY_CFG, "total_env_steps": 8 * 100 * 4, "partner_schedule": "cycle",
+                                 "partner_rounds": 2}), partner)
+    with pytest.raises(ValueError, match="unknown partner_schedule"):
+        ppo_config(partner_schedule="random")
 
 
 def test_crossplay_table_and_files(tiny_run, tmp_path):

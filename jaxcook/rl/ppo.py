@@ -57,6 +57,12 @@ class PPOConfig:
     # partner play: (start, end) env steps over which the chance that an episode's partner is the learner
     # itself falls linearly from 1 to 0 (the 2019 PPO_BC self-play warm-up); (0, 0) = always the partner
     self_play_mix: tuple[int, int] = (0, 0)
+    # partner play: which partner of the population plays when (see :func:`scheduled_partner`). "episode":
+    # every env group draws a partner uniformly each episode; "block": each partner in turn for one
+    # consecutive block of updates, never revisited (the player-style study); "cycle": partners in turn,
+    # ``partner_rounds`` times round the population
+    partner_schedule: str = "episode"
+    partner_rounds: int = 4
     horizon: int = 400
     cook_time: int = 20
 
@@ -88,9 +94,25 @@ class PPOConfig:
             raise ValueError(f"the cnn network takes a lossless grid observation, not {self.obs!r}")
         if len(self.self_play_mix) != 2 or not 0 <= self.self_play_mix[0] <= self.self_play_mix[1]:
             raise ValueError(f"self_play_mix is (start, end) env steps with 0 <= start <= end, got {self.self_play_mix}")
+        if self.partner_schedule not in PARTNER_SCHEDULES:
+            raise ValueError(f"unknown partner_schedule {self.partner_schedule!r}; use one of {PARTNER_SCHEDULES}")
+        if self.partner_schedule == "cycle" and self.partner_rounds < 2:
+            raise ValueError(f"a cycle schedule goes round the partners >= 2 times, got partner_rounds={self.partner_rounds}")
         if self.network == "mlp" and not self.obs.startswith("featurized"):
             raise ValueError(f"the mlp network takes a featurized observation, not {self.obs!r}")
         return self
+
+
+PARTNER_SCHEDULES = ("episode", "block", "cycle")
+
+
+def scheduled_partner(update, num_updates: int, size: int, rounds: int) -> jax.Array:
+    """The partner (0..size-1) of update ``update`` (0-based) of ``num_updates`` under a sequential schedule:
+    the updates are cut into ``size * rounds`` equal consecutive visits (the last absorbs the remainder) and
+    visit ``v`` plays partner ``v % size``; ``rounds=1`` is the "block" schedule."""
+    visits = size * rounds
+    visit = jnp.minimum(jnp.asarray(update, jnp.int32) * visits // max(num_updates, 1), visits - 1)
+    return (visit % size).astype(jnp.int32)
 
 
 def ppo_config(**overrides) -> PPOConfig:
@@ -222,9 +244,14 @@ def make_train(config: PPOConfig, partner: PartnerSpec | None = None) -> tuple[C
     s = n * 2 if self_play else n
     ckpt_updates = jnp.asarray(config.checkpoint_updates, jnp.int32)
     mix = config.self_play_mix[1] > 0
+    sequential = partner is not None and config.partner_schedule != "episode"
     if partner is not None:
         if n % partner.size:
             raise ValueError(f"num_envs={n} must be a multiple of the partner population size {partner.size}")
+        rounds = 1 if config.partner_schedule == "block" else config.partner_rounds
+        if sequential and config.num_updates < partner.size * rounds:
+            raise ValueError(f"a {config.partner_schedule} schedule over {partner.size} partners x {rounds} round(s) "
+                             f"needs >= {partner.size * rounds} updates; the run has {config.num_updates}")
         policy = partner.policy
         partner_obs_fn = Overcooked(obs=policy.obs).observe if policy.obs is not None else None
         g = n // partner.size
@@ -274,6 +301,9 @@ def make_train(config: PPOConfig, partner: PartnerSpec | None = None) -> tuple[C
     def rollout(ts: TrainState, partner_params):
         f = shaping_factor(ts.update * config.steps_per_update, config.shaping_horizon)
         p_self = self_play_chance(ts.update * config.steps_per_update, config.self_play_mix)
+        if sequential:  # the whole batch plays this update's partner
+            ts = ts.replace(partner_perm=jnp.full((partner.size,), scheduled_partner(
+                ts.update, config.num_updates, partner.size, rounds), jnp.int32))
 
         def step(carry, _):
             env_state, obs, key, seat, perm, pcarry, self_partner = carry
@@ -314,7 +344,8 @@ def make_train(config: PPOConfig, partner: PartnerSpec | None = None) -> tuple[C
                             done=done_s, bootstrap=jnp.where(done_s, bootstrap, 0.0))
             if not self_play:  # a new episode: a new seat per env and a new partner per group
                 seat = jnp.where(done, jax.random.randint(k_seat, (n,), 0, 2, dtype=jnp.int32), seat)
-                perm = jnp.where(jnp.any(done), _permutation(k_perm, partner.size), perm)
+                if not sequential:
+                    perm = jnp.where(jnp.any(done), _permutation(k_perm, partner.size), perm)
                 pcarry = policy.reset(pcarry, done)
                 if mix:
                     self_partner = jnp.where(done, jax.random.uniform(k_mix, (n,)) < p_self, self_partner)
@@ -324,15 +355,16 @@ def make_train(config: PPOConfig, partner: PartnerSpec | None = None) -> tuple[C
             return (env_state, nxt_obs, key, seat, perm, pcarry, self_partner), (tr, stats)
 
         carry0 = (ts.env_state, ts.obs, ts.key, ts.seat, ts.partner_perm, ts.partner_carry, ts.self_partner)
+        partner_now = ts.partner_perm[0] if sequential else jnp.int32(-1)
         (env_state, obs, key, seat, perm, pcarry, self_partner), (traj, stats) = jax.lax.scan(
             step, carry0, None, length=config.rollout_len)
         last_value = apply_fn(ts.params, learner_view(obs, seat))[1]
         ts = ts.replace(env_state=env_state, obs=obs, key=key, seat=seat, partner_perm=perm, partner_carry=pcarry,
                         self_partner=self_partner)
-        return ts, traj, last_value, stats, (f, p_self)
+        return ts, traj, last_value, stats, (f, p_self, partner_now)
 
     def update_step(ts: TrainState, partner_params):
-        ts, traj, last_value, stats, (f, p_self) = rollout(ts, partner_params)
+        ts, traj, last_value, stats, (f, p_self, partner_now) = rollout(ts, partner_params)
         adv, targets = gae(traj, last_value, config.gamma, config.gae_lambda)
         batch_size = config.rollout_len * s
         flat = jax.tree.map(lambda x: x.reshape((batch_size,) + x.shape[2:]), (traj, adv, targets))
@@ -365,6 +397,7 @@ def make_train(config: PPOConfig, partner: PartnerSpec | None = None) -> tuple[C
             "shaped_per_game": stats["shaped"].sum() * config.horizon / config.steps_per_update,
             "shaping_factor": f,
             "self_play_chance": p_self,
+            "partner": partner_now,  # the scheduled partner of this update (-1: drawn per episode)
             **jax.tree.map(jnp.mean, losses),
         }
         return ts, (metrics, params)
