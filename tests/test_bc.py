@@ -235,3 +235,50 @@ def test_published_numbers_match_the_reference_file():
     for key, value in PUBLISHED_2019.items():
         label = names.get(key) or next(k for k in rows if k.startswith((key + " ", key.replace(" idx", ", idx") + " ")))
         assert rows[label] == value, key
+
+
+def _fitted_mapping_dataset(reps=40):
+    rng = np.random.default_rng(0)
+    protos = rng.normal(size=(12, 62)).astype(np.float32)
+    labels = np.arange(12) % 6
+    obs = np.tile(protos, (reps, 1))
+    return BCDataset(layout="cramped_room", obs_name="featurized62", obs=obs,
+                     actions=np.tile(labels, reps).astype(np.int32), trial=np.repeat([0, 1], len(obs) // 2),
+                     seat=np.tile(np.repeat(np.array([0, 1], np.int8), 6), reps),
+                     step=np.tile(np.repeat(np.arange(reps // 2), 12), 2).astype(np.int32))
+
+
+def test_successive_halving_keeps_the_better_half_and_continues_training():
+    from jaxcook.human.bc_search import SearchSpace, successive_halving
+
+    ds = _fitted_mapping_dataset()
+    space = SearchSpace(layers=(1, 2), units=(16,), activations=("relu", "tanh"), lrs=(1e-5, 1e-2))
+    res = successive_halving(ds, space, bc_config(batch_size=32), min_epochs=1, max_epochs=8, log=lambda s: None)
+    assert len(res.configs) == 8
+    assert [r["epochs"] for r in res.rungs] == [1, 2, 4, 8]  # 8 configs -> 4 -> 2 -> 1, each rung twice as long
+    assert [len(r["configs"]) for r in res.rungs] == [8, 4, 2, 1]
+    for r, nxt in zip(res.rungs, res.rungs[1:]):  # the kept half are the most accurate of the rung
+        acc = dict(zip(r["configs"], r["val_acc"]))
+        assert nxt["configs"] == r["kept"] and len(r["kept"]) == len(r["configs"]) // 2
+        assert min(acc[i] for i in r["kept"]) >= max(acc[i] for i in acc if i not in r["kept"])
+    assert all(res.configs[i].lr == 1e-2 for i in res.rungs[1]["configs"])  # a tiny learning rate is dropped
+    assert res.best.lr == 1e-2 and res.best_val_acc == max(res.rungs[-1]["val_acc"])
+    assert res.table()[0]["val_acc"] == res.best_val_acc
+    with pytest.raises(ValueError, match="eta"):
+        successive_halving(ds, space, eta=1)
+
+
+def test_bc_players_subset_and_activation_roundtrip(tmp_path):
+    ds = _fitted_mapping_dataset()
+    sub = ds.players([(0, 1), (1, 0)])
+    assert len(sub) == len(ds) // 2 and set(zip(sub.trial.tolist(), sub.seat.tolist())) == {(0, 1), (1, 0)}
+    with pytest.raises(ValueError, match=r"no samples of player\(s\)"):
+        ds.players([(7, 0)])
+    res = train_bc(ds, bc_config(epochs=2, batch_size=32, hidden=(24, 24, 24), activation="tanh"), log=lambda s: None)
+    paths = save_bc(res, ds, tmp_path / "m")
+    net, params, meta = load_bc(paths["model"])
+    assert meta["activation"] == "tanh" and net.activation == "tanh" and tuple(net.hidden) == (24, 24, 24)
+    x = jnp.asarray(ds.obs[:5])
+    np.testing.assert_allclose(net.apply(params, x)[0].logits, res.network.apply(res.params, x)[0].logits, rtol=1e-6)
+    with pytest.raises(ValueError, match="unknown activation"):
+        bc_config(activation="swish")

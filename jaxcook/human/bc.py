@@ -41,6 +41,7 @@ class BCConfig:
 
     obs: str = "featurized62"
     hidden: tuple[int, ...] = (64, 64)
+    activation: str = "relu"
     lr: float = 1e-3
     adam_eps: float = 1e-8
     batch_size: int = 64
@@ -55,6 +56,12 @@ class BCConfig:
     def validate(self) -> "BCConfig":
         if not self.obs.startswith("featurized"):
             raise ValueError(f"BC reads a featurized observation (featurized62 or featurized96), not {self.obs!r}")
+        from jaxcook.rl.networks import ACTIVATIONS
+
+        if self.activation not in ACTIVATIONS:
+            raise ValueError(f"unknown activation {self.activation!r}; use one of {sorted(ACTIVATIONS)}")
+        if not self.hidden or any(h < 1 for h in self.hidden):
+            raise ValueError(f"hidden is one or more layer widths >= 1, got {self.hidden}")
         if not 0 < self.val_fraction < 1:
             raise ValueError(f"val_fraction must be in (0, 1), got {self.val_fraction}")
         if self.epochs < 1 or self.batch_size < 1:
@@ -83,6 +90,21 @@ class BCDataset:
 
     def __len__(self) -> int:
         return len(self.actions)
+
+    def select(self, rows) -> "BCDataset":
+        """The samples at ``rows`` (a boolean mask or index array)."""
+        return BCDataset(layout=self.layout, obs_name=self.obs_name, obs=self.obs[rows], actions=self.actions[rows],
+                         trial=self.trial[rows], seat=self.seat[rows], step=self.step[rows])
+
+    def players(self, players) -> "BCDataset":
+        """The samples of the given players, each a ``(trial, seat)`` pair."""
+        want = {(int(t), int(s)) for t, s in players}
+        have = set(zip(self.trial.tolist(), self.seat.tolist()))
+        missing = sorted(want - have)
+        if missing:
+            raise ValueError(f"no samples of player(s) (trial, seat) {missing[:5]} on {self.layout}")
+        mask = np.asarray([(t, s) in want for t, s in zip(self.trial.tolist(), self.seat.tolist())])
+        return self.select(mask)
 
     def validation_mask(self, fraction: float) -> np.ndarray:
         """bool [M]: the last ``fraction`` of each trial's steps (both seats)."""
@@ -173,7 +195,7 @@ def train_bc(data: BCDataset, config: BCConfig = BCConfig(), log: Callable[[str]
     config = config.validate()
     if data.obs_name != config.obs:
         raise ValueError(f"dataset features are {data.obs_name!r} but the config asks for {config.obs!r}")
-    network = make_network("bc", hidden=config.hidden)
+    network = make_network("bc", hidden=config.hidden, activation=config.activation)
     val = data.validation_mask(config.val_fraction)
     train_idx = jnp.asarray(np.nonzero(~val)[0], jnp.int32)
     if len(train_idx) < config.batch_size:
@@ -224,7 +246,7 @@ def bc_metadata(result: BCResult, data: BCDataset, epoch: int, **extra) -> dict:
     c = result.config
     i = epoch - 1
     return {"kind": "bc", "layout": data.layout, "rules": c.rules, "obs": c.obs, "network": "bc",
-            "hidden": list(c.hidden), "config": {k: (list(v) if isinstance(v, tuple) else v)
+            "hidden": list(c.hidden), "activation": c.activation, "config": {k: (list(v) if isinstance(v, tuple) else v)
                                                  for k, v in dataclasses.asdict(c).items()},
             "epoch": epoch, "best_epoch": result.best_epoch, "val_loss": result.history["val_loss"][i],
             "val_acc": result.history["val_acc"][i], "train_loss": result.history["train_loss"][i],
@@ -251,7 +273,7 @@ def load_bc(path: str | Path, layout: str | None = None):
         from jaxcook.io.checkpoints import CheckpointError
 
         raise CheckpointError(f"{path}: not a BC checkpoint (kind={meta.get('kind')!r})")
-    network = make_network("bc", hidden=tuple(meta["hidden"]))
+    network = make_network("bc", hidden=tuple(meta["hidden"]), activation=meta.get("activation", "relu"))
     dim = int(Overcooked(obs=meta["obs"]).reset(jax.random.PRNGKey(0), make_params(meta["layout"]))[0].shape[-1])
     template = network.init(jax.random.PRNGKey(0), jnp.zeros((1, dim), jnp.float32))
     params, meta = load_checkpoint(path, template=template, expect={"layout": layout} if layout else None)

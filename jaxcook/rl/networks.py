@@ -73,17 +73,20 @@ class BCPolicyNet(nn.Module):
     """
 
     hidden: Sequence[int] = (64, 64)
+    activation: str = "relu"  # relu | tanh | elu | leaky_relu
     num_actions: int = NUM_ACTIONS
 
     @nn.compact
     def __call__(self, obs: jax.Array) -> tuple[distrax.Categorical, jax.Array]:
+        act = ACTIVATIONS[self.activation]
         x = obs.astype(jnp.float32)
         for width in self.hidden:
-            x = nn.relu(nn.Dense(width, kernel_init=_HIDDEN)(x))
+            x = act(nn.Dense(width, kernel_init=_HIDDEN)(x))
         logits = nn.Dense(self.num_actions, kernel_init=_head(1.0))(x)
         return distrax.Categorical(logits=logits), jnp.zeros(logits.shape[:-1], jnp.float32)
 
 
+ACTIVATIONS = {"relu": nn.relu, "tanh": nn.tanh, "elu": nn.elu, "leaky_relu": nn.leaky_relu}
 NETWORKS = {"cnn": CNNActorCritic, "mlp": MLPActorCritic, "bc": BCPolicyNet}
 
 

@@ -27,7 +27,7 @@ def bc_partners(paths: Sequence[str | Path], layout: str, stuck_time: int = 3) -
     if not paths:
         raise RunError("PPO_BC needs at least one BC model")
     loaded = [load_bc(p, layout=canonical_name(layout)) for p in paths]
-    nets = {(tuple(m["hidden"]), m["obs"]) for _, _, m in loaded}
+    nets = {(tuple(m["hidden"]), m.get("activation", "relu"), m["obs"]) for _, _, m in loaded}
     if len(nets) > 1:
         raise RunError(f"BC partners must share one network and observation; got {sorted(nets)}")
     network, _, meta = loaded[0]
