@@ -1,0 +1,50 @@
+"""PPO against a pool of player-style BC partners (train them first with train/bc_styles.py). Resumable: run
+again with the same arguments to continue.
+
+    python train/ppo_styles.py                                   # pool: one model per style, block schedule
+    python train/ppo_styles.py --pool skills --partner-schedule cycle    # + skill checkpoints, revisiting in turn
+    python train/ppo_styles.py --pool all                        # single-BC PPO_BC (the model on every player)
+
+Schedules (``--partner-schedule``; the study's and the alternatives it proposes): ``block`` (each partner for one consecutive block
+of updates, never revisited), ``cycle`` (in turn, ``--partner-rounds`` times round the pool), ``episode`` (a
+partner drawn per episode per env group).
+"""
+
+import argparse
+import json
+from pathlib import Path
+
+from jaxcook.rl.cli import add_ppo_args, config_from_args, print_summary
+from jaxcook.rl.ppo_bc import run_ppo_bc
+from jaxcook.styles.style_bc import pool_paths
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--seeds", type=int, default=3, help="number of seeds (default: %(default)s)")
+    p.add_argument("--seed-offset", type=int, default=0)
+    p.add_argument("--styles", default="runs/bc_styles/cramped_room",
+                   help="train/bc_styles.py's output (summary.json) (default: %(default)s)")
+    p.add_argument("--pool", default="clusters", choices=("clusters", "skills", "loo", "all"),
+                   help="which style models partner the learner (default: %(default)s)")
+    p.add_argument("--run-dir", default=None, help="default: runs/styles/<layout>/<pool>_<schedule>")
+    p.add_argument("--stuck-time", type=int, default=3, help="the BC agent's unstuck rule, 0 = off (default: 3)")
+    add_ppo_args(p)
+    p.set_defaults(layout="cramped_room", partner_schedule="block")
+    a = p.parse_args(argv)
+    summary_file = Path(a.styles) / "summary.json"
+    if not summary_file.exists():
+        raise SystemExit(f"{summary_file} not found: train the style models first (python train/bc_styles.py)")
+    summary = json.loads(summary_file.read_text())
+    paths = pool_paths(summary, a.pool)
+    schedule = "episode" if a.pool == "all" else a.partner_schedule
+    config = config_from_args(a, layout=summary["layout"], partner_schedule=schedule)
+    run_dir = a.run_dir or f"runs/styles/{config.layout}/{a.pool}_{schedule}"
+    print(f"PPO vs {len(paths)} style partner(s) ({a.pool}, {schedule} schedule) -> {run_dir}")
+    seeds = range(a.seed_offset, a.seed_offset + a.seeds)
+    result = run_ppo_bc(config, seeds, run_dir, paths, stuck_time=a.stuck_time, chunk_updates=a.chunk_updates)
+    print_summary(result, run_dir)
+
+
+if __name__ == "__main__":
+    main()
