@@ -116,9 +116,14 @@ def test_rollout_counters_agree_with_the_event_log():
         rollout_style_table("random", "cramped_room", final.sparse_return, counts, min_steps=200)
 
 
-def test_human_replay_reproduces_the_recorded_score(human_data):
+@pytest.fixture(scope="module")
+def cramped_table(human_data):
+    return human_style_counts(human_data["train"]["cramped_room"], source="human:train")
+
+
+def test_human_replay_reproduces_the_recorded_score(human_data, cramped_table):
     trans = human_data["train"]["cramped_room"]
-    table = human_style_counts(trans, source="human:train")
+    table = cramped_table
     assert len(table) == 2 * len(trans.trial_ids)
     np.testing.assert_array_equal(table.counts[:, C["team_points"]], table.score)  # every soup accounted for
     per_trial = {t: (trans.trial == t).sum() for t in trans.trial_ids}
@@ -141,3 +146,35 @@ def test_human_replay_reproduces_the_recorded_score(human_data):
         human_style_counts(short)
     with pytest.raises(StyleDataError, match="no normalisation for layout"):
         norm.transform(StyleTable.from_columns({**table.to_columns(), "layout": np.full(len(table), "ring")}))
+
+
+def test_style_clustering_pipeline_files_and_roundtrip(cramped_table, tmp_path):
+    import json
+
+    from jaxcook.styles.style_clusters import SearchSettings, cluster_styles, load_clustering, save_clustering
+
+    table = cramped_table
+    norm = StyleNormalizer.fit(table)
+    settings = SearchSettings(threshold=0.6, sizes=(2, 3), pca_dims=(2,), ks=(2, 3), restarts=2, iters=30)
+    res = cluster_styles(table, norm, settings, log=lambda m: None)
+    assert len(res.kept) < len(res.candidates) and set(res.dropped) == set(res.candidates) - set(res.kept)
+    # after pruning no two kept features correlate above the threshold
+    off = np.abs(res.corr_after - np.eye(len(res.kept)))
+    assert off.max() <= 0.6 + 1e-9
+    for name, (kept_as, r) in res.dropped.items():
+        assert kept_as in res.kept and abs(r) > 0.6
+    assert np.all(np.diff(res.search.db[np.isfinite(res.search.db)]) >= 0)  # sorted by Davies-Bouldin
+    files = save_clustering(res, table, norm, tmp_path)
+    doc = json.loads(files["json"].read_text())
+    assert doc["chosen"]["db"] == pytest.approx(float(res.search.db[0]))
+    assert {"clusters", "stars", "scores", "search", "correlation_before"} <= set(files)
+    labels = load_clustering(tmp_path, table)
+    np.testing.assert_array_equal(labels, res.search.labels[0])
+    prof = doc["profiles"]["clusters"]
+    assert sum(c["players"] for c in prof.values()) == len(table)
+    with pytest.raises(StyleDataError, match="not in the clustering"):
+        load_clustering(tmp_path, StyleTable.from_columns({**table.to_columns(), "game": table.game + 1000}))
+    with pytest.raises(StyleDataError, match="cannot make 40 clusters"):
+        cluster_styles(table, norm, SearchSettings(ks=(3, 40)), log=lambda m: None)
+    with pytest.raises(StyleDataError, match="survive the pruning"):
+        cluster_styles(table, norm, SearchSettings(threshold=0.6, sizes=(30,)), log=lambda m: None)

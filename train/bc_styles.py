@@ -43,6 +43,7 @@ def main(argv=None):
     layout = canonical_name(a.layout)
     out = Path(a.out or f"runs/bc_styles/{layout}")
     table, _ = load_style_table(a.table)
+    table = table.select(np.char.startswith(table.source.astype(str), "human:"))  # the clustered players
     labels = load_clustering(a.clusters, table)
     clusters = cluster_players(table, labels, layout, source=f"human:{a.split}")
     print(f"{layout}, {a.split} split: players per cluster {{{', '.join(f'{c}: {len(v)}' for c, v in clusters.items())}}}")
