@@ -218,6 +218,24 @@ def test_human_proxy_evaluation_and_report(ppo_bc_run, bc_root, tmp_path):
     assert files["png"].stat().st_size > 10_000
 
 
+def test_styles_study_comparison_and_report(ppo_bc_run, bc_root, tmp_path):
+    from jaxcook.evaluation.styles_study import compare_runs, format_table, partner_scores, save_report
+
+    _, out, _, result = ppo_bc_run
+    h = bc_root / "cramped_room" / "test" / "model.ckpt"
+    res = compare_runs({"a": out}, {"H_proxy": h}, "cramped_room", games=2, tail=0.5, log=lambda s: None)
+    ret = result.metrics["episode_return"]  # [2 seeds, 4 updates]: the tail is the last 2 updates
+    assert res["a"]["train_return"][0] == pytest.approx(float(ret[:, -2:].mean()), rel=1e-6)
+    sc = partner_scores(out, h, "cramped_room", games=2)
+    assert sc.shape == (2,) and res["a"]["per_seed"]["H_proxy"] == pytest.approx(sc.tolist())
+    assert res["a"]["seeds"] == 2 and res["a"]["env_steps"] == 8 * 50 * 4
+    assert "H_proxy" in format_table(res, ["H_proxy"])
+    files = save_report(res, ["H_proxy"], {"a": out}, tmp_path, "cramped_room")
+    assert files["curves"].stat().st_size > 5_000 and files["scores"].exists()
+    with pytest.raises(Exception, match="not cramped_room|trained on"):
+        partner_scores(out, h, "counter_circuit", games=2)
+
+
 def test_published_numbers_match_the_reference_file():
     from jaxcook.evaluation.published import PUBLISHED_2019
 
