@@ -178,3 +178,23 @@ def test_style_clustering_pipeline_files_and_roundtrip(cramped_table, tmp_path):
         cluster_styles(table, norm, SearchSettings(ks=(3, 40)), log=lambda m: None)
     with pytest.raises(StyleDataError, match="survive the pruning"):
         cluster_styles(table, norm, SearchSettings(threshold=0.6, sizes=(30,)), log=lambda m: None)
+
+
+def test_normaliser_is_per_layout_min_max_and_forms_the_aggregates():
+    rng = np.random.default_rng(0)
+    counts = rng.integers(0, 50, size=(6, len(COUNTERS))).astype(np.float32)
+    counts[:, C["steps"]] = 400
+    cols = {"source": np.full(6, "human:train"), "layout": np.array(["a", "a", "a", "b", "b", "b"]),
+            "game": np.arange(6), "seat": np.zeros(6, np.int8), "score": np.zeros(6, np.float32)}
+    table = StyleTable.from_columns(cols | {f"count_{n}": counts[:, i] for i, n in enumerate(COUNTERS)})
+    x = StyleNormalizer.fit(table).transform(table)
+    for lay in ("a", "b"):  # each layout's own range maps to [0, 1]
+        m = table.layout == lay
+        raw = table.raw[m]
+        span = raw.max(0) - raw.min(0)
+        want = np.where(span > 0, (raw - raw.min(0)) / np.where(span > 0, span, 1), 0)
+        np.testing.assert_allclose(x[m, : len(RAW_FEATURES)], want, rtol=1e-5, atol=1e-6)
+    col = lambda name: x[:, STYLE_FEATURES.index(name)]  # noqa: E731
+    np.testing.assert_allclose(col("multitasking"), 0.3 * col("actions_while_cooking") + 0.7 * col("plate_while_cooking"),
+                               rtol=1e-6)
+    np.testing.assert_allclose(col("insecure"), col("next_to_partner") + col("hold_object"), rtol=1e-6)
