@@ -152,11 +152,13 @@ def _loss_and_acc(network, params, x, y, w):
     return (nll * w).sum() / total, (acc * w).sum() / total
 
 
-def make_bc_fns(config: BCConfig, network) -> tuple[Callable, Callable, optax.GradientTransformation]:
+def make_bc_fns(config: BCConfig, network, tx: optax.GradientTransformation | None = None
+                ) -> tuple[Callable, Callable, optax.GradientTransformation]:
     """``(epoch, evaluate, tx)``: ``epoch(params, opt, key, x, y, train_idx) -> (params, opt, mean loss)``
     runs one shuffled pass in minibatches (jit; the remainder that does not fill a batch is skipped this
-    epoch, a different one each epoch); ``evaluate(params, x, y, w) -> (loss, accuracy)`` with weights ``w``."""
-    tx = optax.adam(config.lr, eps=config.adam_eps)
+    epoch, a different one each epoch); ``evaluate(params, x, y, w) -> (loss, accuracy)`` with weights ``w``.
+    ``tx`` defaults to Adam at ``config.lr``."""
+    tx = tx or optax.adam(config.lr, eps=config.adam_eps)
     bs = config.batch_size
 
     @jax.jit

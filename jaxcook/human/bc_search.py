@@ -21,7 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from jaxcook.human.bc import BCConfig, BCDataset, _loss_and_acc
+from jaxcook.human.bc import BCConfig, BCDataset, make_bc_fns
 from jaxcook.rl.networks import make_network
 
 
@@ -39,25 +39,11 @@ class SearchSpace:
 
 @functools.lru_cache(maxsize=None)
 def _compiled(hidden: tuple[int, ...], activation: str, batch_size: int, eps: float):
+    """One network and jitted epoch per architecture; the learning rate lives in the optimiser state."""
     network = make_network("bc", hidden=hidden, activation=activation)
     tx = optax.inject_hyperparams(optax.adam)(learning_rate=1e-3, eps=eps)
-    bs = batch_size
-
-    @jax.jit
-    def epoch(params, opt_state, key, x, y, train_idx):
-        n_batches = train_idx.shape[0] // bs
-        perm = jax.random.permutation(key, train_idx)[: n_batches * bs].reshape(n_batches, bs)
-
-        def body(carry, idx):
-            params, opt_state = carry
-            grads = jax.grad(lambda p: _loss_and_acc(network, p, x[idx], y[idx], jnp.ones((bs,)))[0])(params)
-            updates, opt_state = tx.update(grads, opt_state, params)
-            return (optax.apply_updates(params, updates), opt_state), None
-
-        (params, opt_state), _ = jax.lax.scan(body, (params, opt_state), perm)
-        return params, opt_state
-
-    evaluate = jax.jit(lambda params, x, y, w: _loss_and_acc(network, params, x, y, w))
+    cfg = BCConfig(hidden=hidden, activation=activation, batch_size=batch_size, adam_eps=eps)
+    epoch, evaluate, _ = make_bc_fns(cfg, network, tx)
     return network, tx, epoch, evaluate
 
 
@@ -111,7 +97,7 @@ def successive_halving(data: BCDataset, space: SearchSpace = SearchSpace(), base
             _, _, epoch_fn, evaluate = _compiled(c.hidden, c.activation, c.batch_size, c.adam_eps)
             while st["epochs"] < epochs:
                 st["key"], k = jax.random.split(st["key"])
-                st["params"], st["opt"] = epoch_fn(st["params"], st["opt"], k, x, y, train_idx)
+                st["params"], st["opt"], _ = epoch_fn(st["params"], st["opt"], k, x, y, train_idx)
                 st["epochs"] += 1
             accs.append(float(evaluate(st["params"], x, y, w_val)[1]))
         keep = max(1, math.ceil(len(alive) / eta))
