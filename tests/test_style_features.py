@@ -151,7 +151,8 @@ def test_human_replay_reproduces_the_recorded_score(human_data, cramped_table):
 def test_style_clustering_pipeline_files_and_roundtrip(cramped_table, tmp_path):
     import json
 
-    from jaxcook.styles.style_clusters import SearchSettings, cluster_styles, load_clustering, save_clustering
+    from jaxcook.styles.style_clusters import (SearchSettings, assign_clusters, cluster_styles, load_clustering,
+                                              save_clustering)
 
     table = cramped_table
     norm = StyleNormalizer.fit(table)
@@ -170,6 +171,10 @@ def test_style_clustering_pipeline_files_and_roundtrip(cramped_table, tmp_path):
     assert {"clusters", "stars", "scores", "search", "correlation_before"} <= set(files)
     labels = load_clustering(tmp_path, table)
     np.testing.assert_array_equal(labels, res.search.labels[0])
+    # the saved assignment rule puts every clustered player back in its own cluster (k-means is at a fixed point)
+    again, dist = assign_clusters(tmp_path, table)
+    np.testing.assert_array_equal(again, labels)
+    assert np.all(dist >= 0)
     prof = doc["profiles"]["clusters"]
     assert sum(c["players"] for c in prof.values()) == len(table)
     with pytest.raises(StyleDataError, match="not in the clustering"):

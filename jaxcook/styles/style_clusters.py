@@ -128,6 +128,9 @@ def save_clustering(result: StyleClustering, table: StyleTable, normalizer: Styl
     chosen = result.chosen(rank)
     labels = chosen["labels"]
     profiles = cluster_profiles(table, normalizer, labels)
+    xs = result.x[:, [result.kept.index(f) for f in chosen["features"]]]
+    proj = pca(xs, chosen["n_pca"])
+    centers = np.stack([np.asarray(proj.scores)[labels == c].mean(0) for c in range(chosen["k"])])
     doc = {
         "chosen": {k: (list(v) if isinstance(v, tuple) else v) for k, v in chosen.items() if k != "labels"},
         "settings": dataclasses.asdict(result.settings), "candidates": list(result.candidates),
@@ -137,6 +140,10 @@ def save_clustering(result: StyleClustering, table: StyleTable, normalizer: Styl
         "players": [{"source": s, "layout": lay, "game": int(g), "seat": int(t), "cluster": int(c)}
                     for s, lay, g, t, c in zip(table.source, table.layout, table.game, table.seat, labels)],
         "profiles": profiles,
+        # what places a new player (e.g. an agent) in a cluster: the PCA of the chosen features and the centres
+        "assign": {"features": list(chosen["features"]), "mean": np.asarray(proj.mean).tolist(),
+                   "components": np.asarray(proj.components).tolist(), "centers": centers.tolist()},
+        "normalizer": normalizer.to_json(),
     }
     files = {"json": out / "clusters.json", "csv": out / "search.csv"}
     files["json"].write_text(json.dumps(doc, indent=1))
@@ -189,3 +196,16 @@ def load_clustering(path: str | Path, table: StyleTable) -> np.ndarray:
         raise StyleDataError(f"{path}: {len(missing)} player(s) of the table are not in the clustering, e.g. "
                              f"{missing[0]} (was it made from another table?)")
     return np.asarray([key[r] for r in rows], np.int32)
+
+
+def assign_clusters(path: str | Path, table: StyleTable) -> tuple[np.ndarray, np.ndarray]:
+    """``(cluster int [P], distance to its centre [P])`` of any players (people or agents) under a saved
+    clustering: normalised with the people's per-layout ranges, projected by the clustering's PCA, nearest
+    k-means centre."""
+    path = Path(path)
+    doc = json.loads((path / "clusters.json" if path.is_dir() else path).read_text())
+    a = doc["assign"]
+    x = style_matrix(table, StyleNormalizer.from_json(doc["normalizer"]), a["features"])
+    z = (x - np.asarray(a["mean"])) @ np.asarray(a["components"]).T
+    d = np.linalg.norm(z[:, None, :] - np.asarray(a["centers"])[None], axis=-1)
+    return d.argmin(1).astype(np.int32), d.min(1)
