@@ -248,6 +248,15 @@ def test_partner_schedules_play_the_scheduled_partner(tiny_run):
     init, chunk, _ = make_train(cyc_cfg, partner)
     _, m, _ = jax.jit(chunk, static_argnums=1)(jax.jit(init)(jax.random.PRNGKey(3)), 8, pop)
     assert np.asarray(m["partner"]).tolist() == [0, 1, 2, 3, 0, 1, 2, 3]
+    # a pool that does not divide the envs: fine when one partner plays the whole batch (3 partners, 8 envs)
+    init, chunk, _ = make_train(block_cfg, PartnerSpec.of_network(result.network, cfg.obs, 3))
+    three = jax.tree.map(lambda *x: jnp.stack(x), rand[0], trained, rand[1])
+    _, m, _ = jax.jit(chunk, static_argnums=1)(jax.jit(init)(jax.random.PRNGKey(3)), 4, three)
+    assert np.asarray(m["partner"]).tolist() == [0, 0, 1, 2]  # blocks of 2, 1, 1 updates (4 x 3 // 4)
+    shaped = np.asarray(m["shaped_per_game"])
+    assert shaped[2] > 2 * np.mean(shaped[[0, 1, 3]])
+    with pytest.raises(ValueError, match="must be a multiple"):
+        make_train(ppo_config(**TINY_CFG), PartnerSpec.of_network(result.network, cfg.obs, 3))
     with pytest.raises(ValueError, match="needs >= 8 updates"):
         make_train(ppo_config(**{**TINY_CFG, "total_env_steps": 8 * 100 * 4, "partner_schedule": "cycle",
                                  "partner_rounds": 2}), partner)

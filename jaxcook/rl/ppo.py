@@ -246,15 +246,19 @@ def make_train(config: PPOConfig, partner: PartnerSpec | None = None) -> tuple[C
     mix = config.self_play_mix[1] > 0
     sequential = partner is not None and config.partner_schedule != "episode"
     if partner is not None:
-        if n % partner.size:
-            raise ValueError(f"num_envs={n} must be a multiple of the partner population size {partner.size}")
+        if n % partner.size and not sequential:
+            raise ValueError(f"num_envs={n} must be a multiple of the partner population size {partner.size} "
+                             "(with the per-episode schedule every env group has its own partner)")
         rounds = 1 if config.partner_schedule == "block" else config.partner_rounds
         if sequential and config.num_updates < partner.size * rounds:
             raise ValueError(f"a {config.partner_schedule} schedule over {partner.size} partners x {rounds} round(s) "
                              f"needs >= {partner.size * rounds} updates; the run has {config.num_updates}")
         policy = partner.policy
         partner_obs_fn = Overcooked(obs=policy.obs).observe if policy.obs is not None else None
-        g = n // partner.size
+        # env groups, one partner each; a sequential schedule whose pool does not divide the envs plays its
+        # one partner of the update as a single group
+        groups = partner.size if n % partner.size == 0 else 1
+        g = n // groups
 
     def apply_fn(params, obs):
         return network.apply(params, obs)
@@ -289,9 +293,9 @@ def make_train(config: PPOConfig, partner: PartnerSpec | None = None) -> tuple[C
             pobs = jnp.take_along_axis(pobs, pseat.reshape((n, 1) + (1,) * (pobs.ndim - 2)), axis=1)[:, 0]
         else:
             pobs = jnp.zeros((n,), jnp.int8)
-        to_groups = lambda x: x.reshape((partner.size, g) + x.shape[1:])  # noqa: E731
-        group_params = jax.tree.map(lambda p: p[perm], partner_params)
-        keys = jax.random.split(key, partner.size)
+        to_groups = lambda x: x.reshape((groups, g) + x.shape[1:])  # noqa: E731
+        group_params = jax.tree.map(lambda p: p[perm[:groups]], partner_params)
+        keys = jax.random.split(key, groups)
         act = lambda p, o, st, se, c, k: policy.act(p, o if partner_obs_fn is not None else None,  # noqa: E731
                                                     st, se, c, k, env_params)
         actions, pcarry = jax.vmap(act)(group_params, to_groups(pobs), jax.tree.map(to_groups, env_state),
