@@ -39,6 +39,7 @@ def main(argv=None):
     p.add_argument("--search", action="store_true", help="successive halving over layers x units x activation x "
                    "lr on every player's data first, and use its winner")
     p.add_argument("--search-max-epochs", type=int, default=32)
+    p.add_argument("--search-only", action="store_true", help="run the search, write search.json and stop")
     a = p.parse_args(argv)
     layout = canonical_name(a.layout)
     out = Path(a.out or f"runs/bc_styles/{layout}")
@@ -50,7 +51,7 @@ def main(argv=None):
     config = dataclasses.replace(STYLE_BC, epochs=a.epochs, hidden=tuple(int(v) for v in a.hidden.split(",")),
                                  activation=a.activation, lr=a.lr).validate()
     transitions = load_human_data(a.split)[layout]
-    if a.search:
+    if a.search or a.search_only:
         res = successive_halving(bc_dataset(transitions), SearchSpace(), config, max_epochs=a.search_max_epochs)
         out.mkdir(parents=True, exist_ok=True)
         (out / "search.json").write_text(json.dumps({"table": res.table(), "rungs": res.rungs,
@@ -58,6 +59,12 @@ def main(argv=None):
         config = dataclasses.replace(config, hidden=res.best.hidden, activation=res.best.activation, lr=res.best.lr)
         print(f"search winner: {len(config.hidden)} x {config.hidden[0]} {config.activation} lr {config.lr:g} "
               f"(val acc {res.best_val_acc:.3f} after {res.rungs[-1]['epochs']} epochs; {res.seconds:.0f}s)")
+        for row in res.table()[:8]:
+            print(f"  {row['layers']} x {row['units']:3d} {row['activation']:5s} lr {row['lr']:g}: val acc "
+                  f"{row['val_acc']:.3f} (rung {row['rung'] + 1}, {row['epochs']} epochs)")
+        if a.search_only:
+            print(f"-> {out}/search.json")
+            return
     summary = train_style_bc(transitions, clusters, out, config, min_players=a.min_players,
                              leave_one_out=not a.no_loo)
     print(f"{'model':12s} {'players':>7s} {'samples':>8s} {'val acc':>8s} {'LOO val acc (mean)':>19s}")

@@ -16,6 +16,7 @@ from pathlib import Path
 
 from jaxcook.rl.cli import add_ppo_args, config_from_args, print_summary
 from jaxcook.rl.ppo_bc import run_ppo_bc
+from jaxcook.rl.runs import RunError
 from jaxcook.styles.style_bc import pool_paths
 
 
@@ -42,7 +43,10 @@ def main(argv=None):
     run_dir = a.run_dir or f"runs/styles/{config.layout}/{a.pool}_{schedule}"
     print(f"PPO vs {len(paths)} style partner(s) ({a.pool}, {schedule} schedule) -> {run_dir}")
     seeds = range(a.seed_offset, a.seed_offset + a.seeds)
-    result = run_ppo_bc(config, seeds, run_dir, paths, stuck_time=a.stuck_time, chunk_updates=a.chunk_updates)
+    try:
+        result = run_ppo_bc(config, seeds, run_dir, paths, stuck_time=a.stuck_time, chunk_updates=a.chunk_updates)
+    except RunError as e:
+        raise SystemExit(f"error: {e}") from None
     print_summary(result, run_dir)
 
 
