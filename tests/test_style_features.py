@@ -88,6 +88,21 @@ def test_plate_deliver_and_dish_handling_hand_counted():
     assert f["hand_in_points"][0] == pytest.approx(2000 / 6) and f["drop_soup"].tolist() == [0, 0]
 
 
+def test_put_downs_on_counters_hand_counted():
+    # P0 at (1,2) faces the counter (0,2) with an onion; P1 at (3,2) faces the counter (4,2) with a soup
+    s = reset_state(jax.random.PRNGKey(0), PARAMS)
+    s = s.replace(pos=jnp.array([[1, 2], [3, 2]], jnp.int32), dir=jnp.array([3, 2], jnp.int32),
+                  held=jnp.array([Obj.ONION, Obj.SOUP], jnp.int32), held_soup=jnp.array([[0, 0], [3, 0]], jnp.int32))
+    # both put down, both take back; then P1 turns to the window (3,3) and delivers
+    _, c, f = run(s, [I, I, STAY, STAY], [I, I, S, I])
+    assert c["drop_ingredient"].tolist() == [1, 0] and c["grab_ingredient"].tolist() == [1, 0]
+    assert c["drop_soup"].tolist() == [0, 1] and c["grab_soup"].tolist() == [0, 1] and c["deliver"].tolist() == [0, 1]
+    assert c["hold_ingredient"].tolist() == [3, 0] and c["hold_soup"].tolist() == [0, 3]
+    assert f["ingredient_in_pot"].tolist() == [0.0, 0.0] and f["ingredient_hold_time"][0] == 3.0
+    assert f["soup_delivery"].tolist() == [0.0, 0.5] and f["put_down_efficiency"].tolist() == [0.0, 0.5]
+    assert f["drop_ingredient"][0] == pytest.approx(25.0) and f["drop_soup"][1] == pytest.approx(25.0)
+
+
 def test_cooking_counters_and_actions_while_cooking():
     s = _ready_soup_state()
     s = s.replace(soup_tick=s.soup_tick.at[0, 2].set(5), held=jnp.array([Obj.NONE, Obj.NONE], jnp.int32))
