@@ -41,7 +41,7 @@ def main(argv=None):
             pool, sched = name.split("_")
             runs[NAMES.get(name, f"pool: {pool}, {sched}")] = d
     for item in a.extra:
-        name, d = item.split("=", 1)
+        name, d = item.rsplit("=", 1)  # the path has no "=", the name may
         runs[name] = Path(d)
     if not runs:
         raise SystemExit(f"no runs under {a.runs}/{layout}: train them with train/ppo_styles.py")

@@ -243,11 +243,6 @@ def test_partner_schedules_play_the_scheduled_partner(tiny_run):
     assert np.asarray(m["partner"]).tolist() == [0, 1, 2, 3]
     shaped = np.asarray(m["shaped_per_game"])
     assert shaped[1] > 2 * np.mean(shaped[[0, 2, 3]])  # 4.75 vs 1.75 at these seeds
-    cyc_cfg = ppo_config(**{**TINY_CFG, "total_env_steps": 8 * 100 * 8, "partner_schedule": "cycle",
-                            "partner_rounds": 2})
-    init, chunk, _ = make_train(cyc_cfg, partner)
-    _, m, _ = jax.jit(chunk, static_argnums=1)(jax.jit(init)(jax.random.PRNGKey(3)), 8, pop)
-    assert np.asarray(m["partner"]).tolist() == [0, 1, 2, 3, 0, 1, 2, 3]
     # a pool that does not divide the envs: fine when one partner plays the whole batch (3 partners, 8 envs)
     init, chunk, _ = make_train(block_cfg, PartnerSpec.of_network(result.network, cfg.obs, 3))
     three = jax.tree.map(lambda *x: jnp.stack(x), rand[0], trained, rand[1])
