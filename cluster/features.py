@@ -5,7 +5,7 @@ and optionally of agents' games, in one table; plus the per-layout normaliser fi
     python cluster/features.py --agents runs/fcp_cramped_room/stage1 --games 50
 
 Agents (``--agents``: run directories with a population/) play ``--games`` games with themselves on their
-layout; their rows land in the same table (source = the checkpoint's name), normalised with the people's
+layout (or with ``--partner-bc``, e.g. H_proxy, keeping the agent's rows); their rows land in the same table (source = the checkpoint's name), normalised with the people's
 ranges.
 """
 
@@ -24,8 +24,12 @@ def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--splits", default="train,test", help="human-data splits to read (default: %(default)s)")
     p.add_argument("--agents", nargs="*", default=[], help="run directories whose population/ plays too")
-    p.add_argument("--games", type=int, default=50, help="self-play games per agent (default: %(default)s)")
+    p.add_argument("--games", type=int, default=50, help="games per agent (default: %(default)s)")
+    p.add_argument("--partner-bc", default=None, help="agents play with this BC model (e.g. H_proxy) instead of "
+                   "themselves; only the agent's seat is kept")
     p.add_argument("--horizon", type=int, default=400)
+    p.add_argument("--assign", default=None, help="a cluster/styles.py clusters.json: print which style each "
+                   "source's players fall in")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="results/styles/human", help="output path without suffix (default: %(default)s)")
     a = p.parse_args(argv)
@@ -38,7 +42,7 @@ def main(argv=None):
     if a.agents:
         from jaxcook.styles.features import agent_style_table  # noqa: I001
 
-        table = StyleTable.concat([human, agent_style_table(a.agents, a.games, a.horizon, a.seed)])
+        table = StyleTable.concat([human, agent_style_table(a.agents, a.games, a.horizon, a.seed, a.partner_bc)])
     files = save_style_table(table, a.out, {"splits": a.splits, "agents": a.agents, "games": a.games})
     Path(a.out).with_suffix(".normalizer.json").write_text(json.dumps(normalizer.to_json(), indent=1))
     print(f"-> {files['csv']} ({len(table)} rows), normaliser {Path(a.out).with_suffix('.normalizer.json')}")
@@ -47,6 +51,16 @@ def main(argv=None):
         means = [human.raw[human.layout == lay, i].mean() for lay in normalizer.layouts]
         print(f"{name:26s}" + "".join(f"{m:13.3f}" for m in means))
     print(f"{'score':26s}" + "".join(f"{np.mean(human.score[human.layout == lay]):13.1f}" for lay in normalizer.layouts))
+    if a.assign:
+        from jaxcook.styles.style_clusters import assign_clusters
+
+        labels, _ = assign_clusters(a.assign, table)
+        k = int(labels.max()) + 1
+        print(f"share of each source's players per style cluster ({a.assign}):")
+        print(f"{'source':40s}" + "".join(f"{c:>8d}" for c in range(k)))
+        for src in dict.fromkeys(table.source.tolist()):
+            m = table.source == src
+            print(f"{src[:40]:40s}" + "".join(f"{np.mean(labels[m] == c):8.2f}" for c in range(k)))
 
 
 if __name__ == "__main__":

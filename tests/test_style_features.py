@@ -218,3 +218,24 @@ def test_normaliser_is_per_layout_min_max_and_forms_the_aggregates():
     np.testing.assert_allclose(col("multitasking"), 0.3 * col("actions_while_cooking") + 0.7 * col("plate_while_cooking"),
                                rtol=1e-6)
     np.testing.assert_allclose(col("insecure"), col("next_to_partner") + col("hold_object"), rtol=1e-6)
+
+
+def test_population_style_table_with_a_partner_keeps_the_agents_seat():
+    from jaxcook.agents.policy import BCPolicy, NetworkPolicy
+    from jaxcook.rl.networks import make_network
+    from jaxcook.styles.features import population_style_table
+
+    net = make_network("bc", hidden=(8,))
+    members = jax.tree.map(lambda *x: jnp.stack(x), *[net.init(jax.random.PRNGKey(i), jnp.zeros((1, 62))) for i in range(2)])
+    partner = net.init(jax.random.PRNGKey(9), jnp.zeros((1, 62)))
+    t = population_style_table(PARAMS, "cramped_room", NetworkPolicy(net, "featurized62"), members, ["a", "b"],
+                               jax.random.PRNGKey(0), 4, 60, BCPolicy(net, obs="featurized62"), partner)
+    assert len(t) == 2 * 4 and t.source.tolist() == ["a"] * 4 + ["b"] * 4
+    assert t.seat.tolist() == [0, 0, 1, 1] * 2  # half the games in each seat, the member's own row
+    np.testing.assert_array_equal(t.counts[:, C["steps"]], 60)
+    self_play = population_style_table(PARAMS, "cramped_room", NetworkPolicy(net, "featurized62"), members,
+                                       ["a", "b"], jax.random.PRNGKey(0), 3, 60)
+    assert len(self_play) == 2 * 3 * 2  # both seats of every game
+    with pytest.raises(StyleDataError, match="3 names for 2"):
+        population_style_table(PARAMS, "cramped_room", NetworkPolicy(net, "featurized62"), members, ["a", "b", "c"],
+                               jax.random.PRNGKey(0), 3, 60)

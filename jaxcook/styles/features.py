@@ -312,29 +312,59 @@ def rollout_style_table(name: str, layout: str, final_sparse_return, counts, min
 
 
 def population_style_table(env_params, layout: str, policy, stacked_params, names: Sequence[str], key,
-                           games: int, horizon: int = 400) -> StyleTable:
-    """Every member of a population plays ``games`` games with itself (vmapped over members and games)."""
+                           games: int, horizon: int = 400, partner=None, partner_params=None) -> StyleTable:
+    """Every member of a population plays ``games`` games (vmapped over members and games): with itself, one
+    row per seat; or, given a ``partner`` policy (e.g. a BC model of people), with that partner, half the
+    games in each seat, one row per game for the member's own seat."""
     m = jax.tree.leaves(stacked_params)[0].shape[0]
     if len(names) != m:
         raise StyleDataError(f"{len(names)} names for {m} population members")
+    if partner is None:
+        def one(p, k):
+            final, counts = play_style_counts(env_params, policy, p, policy, p, k, games, 0, horizon)
+            return final.sparse_return, counts
 
-    def one(p, k):
-        final, counts = play_style_counts(env_params, policy, p, policy, p, k, games, 0, horizon)
-        return final.sparse_return, counts
+        ret, counts = jax.jit(jax.vmap(one))(stacked_params, jax.random.split(key, m))
+        return StyleTable.concat([rollout_style_table(str(nm), layout, ret[i], counts[i]) for i, nm in enumerate(names)])
+    half = max(1, games // 2)
 
-    ret, counts = jax.jit(jax.vmap(one))(stacked_params, jax.random.split(key, m))
-    return StyleTable.concat([rollout_style_table(str(nm), layout, ret[i], counts[i]) for i, nm in enumerate(names)])
+    def with_partner(p, k):
+        out = []
+        for seat, ks in zip((0, 1), jax.random.split(k)):
+            final, counts = play_style_counts(env_params, policy, p, partner, partner_params, ks, half, seat, horizon)
+            out.append((final.sparse_return, counts[:, seat]))
+        return jax.tree.map(lambda a, b: jnp.concatenate([a, b]), *out)
+
+    ret, counts = jax.jit(jax.vmap(with_partner))(stacked_params, jax.random.split(key, m))
+    ret, counts = np.asarray(ret), np.asarray(counts)
+    tables = []
+    for i, nm in enumerate(names):
+        flat = counts[i].astype(np.float32)
+        t = StyleTable(source=np.full(2 * half, str(nm)), layout=np.full(2 * half, canonical_name(layout)),
+                       game=np.arange(2 * half, dtype=np.int64), seat=np.repeat(np.array([0, 1], np.int8), half),
+                       score=ret[i].astype(np.float32), counts=flat, raw=np.asarray(raw_features(flat)))
+        _check_steps(t.counts, [f"{nm} game {g}" for g in t.game], MIN_STEPS)
+        tables.append(t)
+    return StyleTable.concat(tables)
 
 
-def agent_style_table(run_dirs: Sequence[str], games: int, horizon: int = 400, seed: int = 0) -> StyleTable:
-    """The final checkpoint of every seed in ``run_dirs``' populations, each playing with itself."""
-    from jaxcook.agents.policy import NetworkPolicy
+def agent_style_table(run_dirs: Sequence[str], games: int, horizon: int = 400, seed: int = 0,
+                      partner_bc: str | None = None) -> StyleTable:
+    """The final checkpoint of every seed in ``run_dirs``' populations, each playing with itself or, with
+    ``partner_bc`` (a BC checkpoint), with that BC model (the agent's own rows only)."""
+    from jaxcook.agents.policy import BCPolicy, NetworkPolicy
     from jaxcook.evaluation.crossplay import checkpoint_paths, load_policies
 
     names, stacked, net, meta = load_policies(checkpoint_paths(run_dirs, final_only=True))
     params = make_params(meta["layout"], meta["rules"])
+    partner = partner_params = None
+    if partner_bc:
+        from jaxcook.human.bc import load_bc
+
+        net_p, partner_params, meta_p = load_bc(partner_bc, layout=meta["layout"])
+        partner = BCPolicy(net_p, obs=meta_p["obs"])
     return population_style_table(params, meta["layout"], NetworkPolicy(net, meta["obs"]), stacked, names,
-                                  jax.random.PRNGKey(seed), games, horizon)
+                                  jax.random.PRNGKey(seed), games, horizon, partner, partner_params)
 
 
 def save_style_table(table: StyleTable, path, metadata: dict) -> dict:
