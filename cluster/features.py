@@ -16,8 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from jaxcook.human.data import load_human_data
-from jaxcook.styles.features import RAW_FEATURES, StyleNormalizer, StyleTable, human_style_table, save_style_table
+from jaxcook.styles.features import RAW_FEATURES, StyleNormalizer, StyleTable, human_styles, save_style_table
 
 
 def main(argv=None):
@@ -34,8 +33,7 @@ def main(argv=None):
     p.add_argument("--out", default="results/styles/human", help="output path without suffix (default: %(default)s)")
     a = p.parse_args(argv)
     t0 = time.time()
-    tables = [human_style_table(load_human_data(split)) for split in a.splits.split(",")]
-    human = StyleTable.concat(tables)
+    human = human_styles(a.splits.split(","))
     print(f"{len(human)} human players ({len(human) // 2} trials) in {time.time() - t0:.1f}s")
     normalizer = StyleNormalizer.fit(human)
     table = human

@@ -14,8 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from jaxcook.human.data import load_human_data
-from jaxcook.styles.features import StyleNormalizer, StyleTable, human_style_table, load_style_table, save_style_table
+from jaxcook.styles.features import StyleNormalizer, human_styles, load_style_table, save_style_table
 from jaxcook.styles.style_clusters import SearchSettings, cluster_styles, save_clustering
 
 
@@ -35,8 +34,7 @@ def main(argv=None):
     a = p.parse_args(argv)
     if not Path(a.table).with_suffix(".npz").exists():
         print(f"{a.table}.npz not found: building the human style table first")
-        tables = [human_style_table(load_human_data(split)) for split in ("train", "test")]
-        save_style_table(StyleTable.concat(tables), a.table, {"splits": "train,test", "agents": []})
+        save_style_table(human_styles(("train", "test")), a.table, {"splits": "train,test", "agents": []})
     table, _ = load_style_table(a.table)
     human = table.select(np.char.startswith(table.source.astype(str), "human:"))
     normalizer = StyleNormalizer.fit(human)

@@ -291,6 +291,13 @@ def human_style_table(data, source: str | None = None, layouts: Sequence[str] | 
     return StyleTable.concat([human_style_counts(data[name], source, rules, min_steps) for name in names])
 
 
+def human_styles(splits: Sequence[str] = ("train", "test"), data_dir=None, cache_dir=None) -> StyleTable:
+    """Every player of the published human-data splits (see :func:`jaxcook.human.data.load_human_data`)."""
+    from jaxcook.human.data import load_human_data
+
+    return StyleTable.concat([human_style_table(load_human_data(s, data_dir, cache_dir)) for s in splits])
+
+
 def play_style_counts(params: EnvParams, policy_a, params_a, policy_b, params_b, key, num_games: int,
                       seat_a: int, horizon: int = 400):
     """``(final states, counters float32 [games, 2, NUM_COUNTERS])`` of games between two policies (jit-able);
