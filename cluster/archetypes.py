@@ -21,7 +21,7 @@ def main(argv=None):
     p.add_argument("--features", default=",".join(STUDY_FEATURES))
     p.add_argument("--k", type=int, default=3, help="the chosen number of archetypes (default: %(default)s)")
     p.add_argument("--k-max", type=int, default=8)
-    p.add_argument("--restarts", type=int, default=8)
+    p.add_argument("--restarts", type=int, default=4, help="starts screened per K (default: %(default)s)")
     p.add_argument("--tol", type=float, default=1e-6)
     p.add_argument("--scale", default="global", choices=["global", "standard", "none"])
     p.add_argument("--seed", type=int, default=0)
@@ -41,7 +41,7 @@ def main(argv=None):
     plot_simplex(fit.weights, out / f"simplex_k{a.k}.png", color=table["score"],
                  title=f"players as mixtures of {a.k} archetypes ({meta.get('layout', '')})")
     lines = [f"{len(x)} rows x {len(feats)} features; K = 1..{a.k_max} fitted in {secs:.1f}s "
-             f"({a.restarts} restarts each, scale={a.scale})", "",
+             f"({a.restarts} starts each, scale={a.scale})", "",
              "K  explained variance  iterations"]
     lines += [f"{k}  {f.explained_variance:.4f}              {f.iterations}" for k, f in fits.items()]
     lines += ["", f"archetype profiles, K = {a.k}:", "archetype " + " ".join(f"{f:>16s}" for f in feats) +
