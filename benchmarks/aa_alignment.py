@@ -5,8 +5,8 @@ featurized96 observation) against a random partner, and the same with the AA age
 (partner features from the event counters, time scaling, exact simplex weights against K archetypes) computed
 every step on top. The difference is the alignment's cost; printed as a ratio of the plain rollout's time.
 Both return the final state, so the simulator's event counters are computed in both (a PPO rollout that drops
-them lets XLA skip the event log, which would charge its cost to the alignment). Compile time apart; medians of
-5; machine and versions recorded.
+them lets XLA skip the event log, which would charge its cost to the alignment). Compile time apart; 9 interleaved
+repetitions, the median of the per-pair ratios; machine and versions recorded.
 
     python benchmarks/aa_alignment.py --envs 1024 --k 3
 """
@@ -31,7 +31,7 @@ def main(argv=None):
     p.add_argument("--envs", type=int, default=1024)
     p.add_argument("--steps", type=int, default=400)
     p.add_argument("--k", type=int, default=3)
-    p.add_argument("--reps", type=int, default=5)
+    p.add_argument("--reps", type=int, default=9)
     a = p.parse_args(argv)
     env = Overcooked(obs="featurized96", obs_dtype=jnp.float32)
     params = make_params("cramped_room")
@@ -62,25 +62,29 @@ def main(argv=None):
 
         return jax.jit(run)
 
-    out = {}
+    fns, out = {}, {}
     for name, flag in (("ppo", False), ("ppo+alignment", True)):
-        f = rollout(flag)
+        fns[name] = rollout(flag)
         t0 = time.perf_counter()
-        jax.block_until_ready(f(jax.random.PRNGKey(1)))
-        compile_s = time.perf_counter() - t0
-        times = []
-        for r in range(a.reps):
+        jax.block_until_ready(fns[name](jax.random.PRNGKey(1)))
+        out[name] = {"compile_s": time.perf_counter() - t0, "times": []}
+    # interleaved repetitions (ppo, ppo+alignment, ppo, ...): load on a shared machine hits both alike
+    for r in range(a.reps):
+        for name, f in fns.items():
             t0 = time.perf_counter()
             jax.block_until_ready(f(jax.random.PRNGKey(2 + r)))
-            times.append(time.perf_counter() - t0)
-        out[name] = {"median_s": float(np.median(times)), "compile_s": compile_s,
-                     "us_per_env_step": float(np.median(times)) / (n * a.steps) * 1e6}
+            out[name]["times"].append(time.perf_counter() - t0)
+    pair = np.array(out["ppo+alignment"]["times"]) / np.array(out["ppo"]["times"]) - 1.0
+    for v in out.values():
+        v["median_s"] = float(np.median(v["times"]))
+        v["us_per_env_step"] = v["median_s"] / (n * a.steps) * 1e6
     extra = out["ppo+alignment"]["median_s"] - out["ppo"]["median_s"]
-    ratio = extra / out["ppo"]["median_s"]
+    ratio = float(np.median(pair))  # median over the interleaved pairs
     print(f"{n} envs x {a.steps} steps, K = {a.k}")
     for name, v in out.items():
         print(f"  {name:15s} {v['median_s']:.3f} s  ({v['us_per_env_step']:.3f} us/env-step; compile {v['compile_s']:.1f} s)")
-    print(f"  alignment adds {extra * 1e3:.1f} ms = {100 * ratio:.1f}% of the plain PPO rollout")
+    print(f"  alignment adds {extra * 1e3:.1f} ms (difference of medians); median over {a.reps} interleaved pairs: "
+          f"{100 * ratio:.1f}% of the plain PPO rollout (pairs from {100 * pair.min():.1f}% to {100 * pair.max():.1f}%)")
     print(json.dumps({"machine": platform.processor() or platform.machine(), "cpus": jax.device_count(),
                       "jax": jax.__version__, "envs": n, "k": a.k, **{k: v["median_s"] for k, v in out.items()},
                       "alignment_fraction": ratio}))

@@ -48,8 +48,9 @@ class AACarry:
 
 def partner_features(state, seat: jax.Array) -> jax.Array:
     """float32 [B, 4]: the study features of the player in the other seat, from the episode's event counters."""
-    counts = jnp.take_along_axis(state.event_counts, (1 - seat)[:, None, None], axis=1)[:, 0]  # [B, E]
-    return counts.astype(jnp.float32) @ jnp.asarray(FEATURE_MATRIX)
+    ec = state.event_counts  # [B, 2, E]
+    counts = jnp.where((seat == 0)[:, None], ec[:, 1], ec[:, 0]).astype(jnp.float32)  # [B, E] (a select, no gather)
+    return jnp.sum(counts[:, :, None] * jnp.asarray(FEATURE_MATRIX, jnp.float32), axis=1)  # [B, 4]
 
 
 @dataclasses.dataclass(frozen=True)

@@ -7,14 +7,15 @@ On a face F that solution is *linear* in ``r = A x + c``: ``w = M_F r + b_F`` wi
 constant ``c`` to G and r changes the objective only by a constant on the simplex but makes ``G_FF + c``
 invertible for every affinely independent face (Carathéodory: the optimum is on one). So
 :func:`simplex_projector` precomputes ``M_F, b_F`` for all ``2^K - 1`` faces once per set of archetypes (on the
-host, numpy float64), and projecting a point is a few small matrix products: every face's solution, the
-infeasible ones (a negative weight) dropped, the lowest residual kept. Exact up to rounding, no iterations;
+host, numpy float64), as affine maps of the point together with each face's optimality (KKT) score, and
+projecting a point is one small matrix product and a max over faces. Exact up to rounding, no iterations;
 batched over points; no LAPACK inside ``jit``/``vmap`` (on CPU that can deadlock), so it runs inside a vmapped
 policy.
 """
 
 from __future__ import annotations
 
+import functools
 import itertools
 
 import jax
@@ -30,53 +31,94 @@ def face_masks(k: int) -> np.ndarray:
 
 @struct.dataclass
 class SimplexProjector:
-    """Precomputed per-face solutions for one set of archetypes (a pytree: pass it as policy params)."""
+    """Precomputed per-face solutions for one set of archetypes (a pytree: pass it as policy params).
+
+    For every face f both the face's affine least-squares weights and its optimality score are affine in the
+    point: ``[W | S] = x @ lin + const`` with ``W`` [F, K] the weights and ``S`` [F, K] the score entries.
+    """
 
     archetypes: jax.Array  # [K, d]
-    gram: jax.Array  # [K, K]
-    m: jax.Array  # [F, K, K]
-    b: jax.Array  # [F, K]
-    shift: jax.Array  # [] the constant c
+    lin: jax.Array  # [d, 2 F K]
+    const: jax.Array  # [2 F K]
+
+
+def _face_solution(gs: np.ndarray, mask: np.ndarray, rcond: float = 1e-10):
+    """(M, b) with the face's affine least-squares weights ``w = M r' + b`` (``r' = A x + c``), or None when
+    the face's archetypes are affinely dependent (never needed: the optimum lies on an independent face)."""
+    k = gs.shape[0]
+    idx = np.nonzero(mask)[0]
+    sub = gs[np.ix_(idx, idx)]
+    ev = np.linalg.eigvalsh(sub)
+    if ev.min() <= rcond * max(ev.max(), 1e-300):
+        return None
+    p = np.zeros((k, k))
+    p[np.ix_(idx, idx)] = np.linalg.inv(sub)
+    u = p @ np.ones(k)
+    denom = u.sum()
+    return p - np.outer(u, u) / denom, u / denom
 
 
 def simplex_projector(archetypes, dtype=np.float64) -> SimplexProjector:
+    """Per-face affine maps for archetypes [K, d], computed once on the host in float64.
+
+    A face's solution ``w_f`` is the optimum exactly when it is feasible (``w_f >= 0`` on the face) and the
+    KKT condition holds off the face: ``g_j >= mu`` for every vertex j outside it, where ``g = G w - A x`` is
+    half the gradient and ``mu`` its common value on the face. The score entries are ``w_fk`` for k on the
+    face and ``(g_j - mu) / s`` off it (``s`` = the mean squared archetype norm, so both are unitless); the
+    optimal face is the one whose smallest entry is largest (>= 0, the others are negative). The KKT test
+    needs no residuals, which in float32 would cancel badly (``||x||^2`` against ``2 w.r``).
+    """
     a = np.asarray(archetypes, np.float64)
     if a.ndim != 2 or a.shape[0] < 1:
         raise ValueError(f"archetypes must be [K, d] with K >= 1, got shape {a.shape}")
-    k = a.shape[0]
+    if not np.all(np.isfinite(a)):
+        raise ValueError("archetypes contain NaN or inf")
+    k, d = a.shape
     g = a @ a.T
     c = max(float(np.trace(g)) / k, 1e-12)
     gs = g + c
     faces = face_masks(k)
-    ms, bs = np.zeros((len(faces), k, k)), np.zeros((len(faces), k))
+    nf = len(faces)
+    # affine maps in x: r' = A x + c 1  ->  w = M (A x + c 1) + b = (M A) x + (c M 1 + b)
+    w_lin, w_const = np.zeros((nf, k, d)), np.zeros((nf, k))
+    s_lin, s_const = np.zeros((nf, k, d)), np.zeros((nf, k))
     for f, mask in enumerate(faces):
-        idx = np.nonzero(mask)[0]
-        p = np.zeros((k, k))
-        p[np.ix_(idx, idx)] = np.linalg.pinv(gs[np.ix_(idx, idx)], rcond=1e-12, hermitian=True)
-        u = p @ np.ones(k)
-        denom = u.sum()
-        if abs(denom) < 1e-300:  # a degenerate face (its archetypes coincide with the origin direction)
-            ms[f], bs[f] = 0.0, np.where(mask, 1.0 / mask.sum(), 0.0)
+        sol = _face_solution(gs, mask)
+        if sol is None:  # never the optimum: a constant score of -1 keeps it out
+            s_const[f] = -1.0
             continue
-        ms[f] = p - np.outer(u, u) / denom
-        bs[f] = u / denom
-    return SimplexProjector(archetypes=jnp.asarray(a, dtype), gram=jnp.asarray(g, dtype),
-                            m=jnp.asarray(ms, dtype), b=jnp.asarray(bs, dtype), shift=jnp.asarray(c, dtype))
+        m, b = sol
+        w_lin[f], w_const[f] = m @ a, c * m.sum(1) + b
+        # g = G w - A x, affine in x; mu = g at the face's first vertex
+        g_lin, g_const = g @ w_lin[f] - a, g @ w_const[f]
+        i0 = int(np.nonzero(mask)[0][0])
+        off = ~mask
+        s_lin[f] = np.where(off[:, None], (g_lin - g_lin[i0]) / c, w_lin[f])
+        s_const[f] = np.where(off, (g_const - g_const[i0]) / c, w_const[f])
+    lin = np.concatenate([w_lin.reshape(nf * k, d), s_lin.reshape(nf * k, d)]).T
+    const = np.concatenate([w_const.reshape(-1), s_const.reshape(-1)])
+    return SimplexProjector(archetypes=jnp.asarray(a, dtype), lin=jnp.asarray(lin, dtype),
+                            const=jnp.asarray(const, dtype))
 
 
 def project(proj: SimplexProjector, x: jax.Array) -> jax.Array:
-    """Convex weights [..., K] of points ``x`` [..., d] (pure jnp: jit/vmap freely)."""
-    a = proj.archetypes
-    r = x @ a.T  # [..., K]
-    w = jnp.einsum("fkj,...j->...fk", proj.m, r + proj.shift) + proj.b  # [..., F, K]
-    scale = jnp.maximum(1.0, jnp.max(jnp.abs(w), axis=-1, keepdims=True))
-    feasible = jnp.all(w >= -1e-9 * scale, axis=-1)
-    w = jnp.clip(w, 0.0, None)
-    w = w / jnp.maximum(w.sum(-1, keepdims=True), 1e-30)
-    # ||x - A^T w||^2 = ||x||^2 - 2 w.r + w^T G w  (||x||^2 is the same for every face: left out)
-    resid = -2.0 * jnp.einsum("...fk,...k->...f", w, r) + jnp.einsum("...fk,kj,...fj->...f", w, proj.gram, w)
-    best = jnp.argmin(jnp.where(feasible, resid, jnp.inf), axis=-1)
-    return jnp.take_along_axis(w, best[..., None, None], axis=-2)[..., 0, :]
+    """Convex weights [..., K] of points ``x`` [..., d] (pure jnp: jit/vmap freely).
+
+    One small matrix product gives every face's weights and score; the face with the largest smallest score
+    entry is taken (faces tied exactly are averaged: each reconstructs the same nearest point). No residuals,
+    no gathers, no batched tiny contractions (XLA on CPU runs those as one tiny product per point, slower than
+    the policy it serves).
+    """
+    k = proj.archetypes.shape[0]
+    nf = proj.const.shape[0] // (2 * k)
+    out = x @ proj.lin + proj.const  # [..., 2 F K]: weights (face-major), then scores
+    col = lambda i: out[..., i]  # noqa: E731  (column slices: reductions over a size-3 axis are slow on CPU)
+    scores = [functools.reduce(jnp.minimum, [col(nf * k + f * k + j) for j in range(k)]) for f in range(nf)]
+    best = functools.reduce(jnp.maximum, scores)
+    picks = [(sc >= best).astype(out.dtype) for sc in scores]
+    w = [jnp.maximum(sum(picks[f] * col(f * k + j) for f in range(nf)), 0.0) for j in range(k)]
+    total = jnp.maximum(sum(w), jnp.finfo(out.dtype).tiny)
+    return jnp.stack([v / total for v in w], axis=-1)
 
 
 def simplex_lstsq(x, archetypes) -> jax.Array:
