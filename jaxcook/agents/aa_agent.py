@@ -23,6 +23,7 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 from jaxcook.styles.playdata import FEATURE_MATRIX
@@ -49,8 +50,9 @@ class AACarry:
 def partner_features(state, seat: jax.Array) -> jax.Array:
     """float32 [B, 4]: the study features of the player in the other seat, from the episode's event counters."""
     ec = state.event_counts  # [B, 2, E]
-    counts = jnp.where((seat == 0)[:, None], ec[:, 1], ec[:, 0]).astype(jnp.float32)  # [B, E] (a select, no gather)
-    return jnp.sum(counts[:, :, None] * jnp.asarray(FEATURE_MATRIX, jnp.float32), axis=1)  # [B, 4]
+    counts = jnp.where((seat == 0)[:, None], ec[:, 1], ec[:, 0])  # [B, E] (a select, not a gather)
+    cols = [np.nonzero(FEATURE_MATRIX[:, j])[0] for j in range(FEATURE_MATRIX.shape[1])]  # static event columns
+    return jnp.stack([sum(counts[:, int(e)] for e in c) for c in cols], axis=-1).astype(jnp.float32)
 
 
 @dataclasses.dataclass(frozen=True)

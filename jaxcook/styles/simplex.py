@@ -106,19 +106,21 @@ def project(proj: SimplexProjector, x: jax.Array) -> jax.Array:
 
     One small matrix product gives every face's weights and score; the face with the largest smallest score
     entry is taken (faces tied exactly are averaged: each reconstructs the same nearest point). No residuals,
-    no gathers, no batched tiny contractions (XLA on CPU runs those as one tiny product per point, slower than
-    the policy it serves).
+    no gathers, no reductions over the small axes: on XLA's CPU backend a batched contraction such as
+    ``...fk,kj,...fj->...f`` runs as one tiny product per point, and a size-3 minor axis does not vectorise;
+    the rows of the [2 F K, N] product (points on the minor axis) do.
     """
     k = proj.archetypes.shape[0]
     nf = proj.const.shape[0] // (2 * k)
-    out = x @ proj.lin + proj.const  # [..., 2 F K]: weights (face-major), then scores
-    col = lambda i: out[..., i]  # noqa: E731  (column slices: reductions over a size-3 axis are slow on CPU)
-    scores = [functools.reduce(jnp.minimum, [col(nf * k + f * k + j) for j in range(k)]) for f in range(nf)]
+    batch = x.shape[:-1]
+    xt = x.reshape(-1, x.shape[-1]).T  # [d, N]: points on the minor axis, so every row below is contiguous
+    out = proj.lin.T @ xt + proj.const[:, None]  # [2 F K, N]: weights (face-major), then scores
+    scores = [functools.reduce(jnp.minimum, [out[nf * k + f * k + j] for j in range(k)]) for f in range(nf)]
     best = functools.reduce(jnp.maximum, scores)
     picks = [(sc >= best).astype(out.dtype) for sc in scores]
-    w = [jnp.maximum(sum(picks[f] * col(f * k + j) for f in range(nf)), 0.0) for j in range(k)]
+    w = [jnp.maximum(sum(picks[f] * out[f * k + j] for f in range(nf)), 0.0) for j in range(k)]
     total = jnp.maximum(sum(w), jnp.finfo(out.dtype).tiny)
-    return jnp.stack([v / total for v in w], axis=-1)
+    return jnp.stack([v / total for v in w], axis=-1).reshape(batch + (k,))
 
 
 def simplex_lstsq(x, archetypes) -> jax.Array:
