@@ -184,6 +184,24 @@ def test_resume_into_finished_run_errors_and_keeps_checkpoints(tiny_run):
     assert {p.name: p.read_bytes() for p in (out / "population").glob("*.ckpt")} == before
 
 
+def test_finished_run_is_reused_from_its_kept_checkpoints_only(tmp_path, tiny_run):
+    """allow_finished: the final kept checkpoints are the result, and the full training state is not restored
+    (a run finished under an older TrainState layout must stay usable as a population)."""
+    import shutil
+
+    cfg, out, full = tiny_run
+    run = tmp_path / "run"
+    shutil.copytree(out, run)
+    meta = read_metadata(run / "train_state.ckpt")
+    save_checkpoint(run / "train_state.ckpt", {"an_older_layout": np.zeros(3, np.float32)}, meta)
+    again = train_population(cfg, [0, 1], run, allow_finished=True, log=lambda s: None)
+    last = max(j for _, j in full.checkpoints)
+    for got, want in zip(jax.tree.leaves(again.params), jax.tree.leaves(full.params)):
+        np.testing.assert_array_equal(np.asarray(got), np.asarray(want))
+    assert sorted(again.checkpoints) == sorted(full.checkpoints)
+    assert last == 1 and again.metrics["episode_return"].shape == full.metrics["episode_return"].shape
+
+
 def test_interrupted_run_resumes_to_the_same_result(tmp_path, tiny_run):
     cfg, _, full = tiny_run
     short = ppo_config(**TINY_CFG)

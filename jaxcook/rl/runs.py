@@ -116,24 +116,31 @@ def train_population(
     metrics: dict = {}
     state_file = run_dir / "train_state.ckpt"
     metrics_file = run_dir / "metrics.ckpt"
+    finished = False
     if state_file.exists():
         saved = read_metadata(state_file)
         if _with_defaults(saved.get("config", {})) != meta["config"] or saved.get("seeds") != seeds:
             raise RunError(f"{state_file}: saved training state is for another config or seeds")
-        ts, _ = load_checkpoint(state_file, template=ts)
-        done = int(np.asarray(ts.update)[0])
+        finished = int(saved.get("updates_done", -1)) >= config.num_updates
+        if finished and not allow_finished:
+            raise RunError(f"{run_dir} is a finished run ({config.num_updates}/{config.num_updates} updates); its "
+                           "checkpoints are in population/. Use a new --run-dir to train again")
+        if finished:  # only its kept checkpoints are needed (the optimiser state's layout may be older)
+            done = config.num_updates
+            log(f"{run_dir} is finished: using its kept checkpoints")
+        else:
+            ts, _ = load_checkpoint(state_file, template=ts)
+            done = int(np.asarray(ts.update)[0])
+            log(f"resuming {run_dir} at update {done}/{config.num_updates}")
         if metrics_file.exists():  # written before the state: may be one chunk ahead after an interrupt
             metrics = {k: np.asarray(v)[:, :done] for k, v in load_checkpoint(metrics_file)[0].items()}
-        if done >= config.num_updates and not allow_finished:
-            raise RunError(f"{run_dir} is a finished run ({done}/{config.num_updates} updates); its checkpoints "
-                           "are in population/. Use a new --run-dir to train again")
-        log(f"resuming {run_dir} at update {done}/{config.num_updates}")
-    if shard:
+    if shard and not finished:
         ts, how = shard_train_state(ts, len(seeds), config.num_envs)
         partner_params = replicate(partner_params)
         if how != "none":
             log(f"sharding over {len(jax.devices())} devices by {how}")
-    done = int(np.asarray(ts.update)[0])
+    if not finished:
+        done = int(np.asarray(ts.update)[0])
     env = Overcooked(obs=config.obs)
     env_params = make_params(config.layout, config.rules, horizon=config.horizon, cook_time=config.cook_time)
     eval_fn = jax.jit(jax.vmap(lambda p, k: play_games(env, env_params, network, p, network, p, k, eval_games, 0,
@@ -184,7 +191,13 @@ def train_population(
             checkpoints[key] = load_checkpoint(path, template=template, expect={"layout": config.layout})[0]
         except CheckpointError as e:
             raise RunError(f"kept checkpoint unusable: {e}") from None
-    return RunResult(config=config, seeds=seeds, params=ts.params, checkpoints=checkpoints,
+    params = ts.params
+    if finished:  # the final kept checkpoint of each seed stands for the trained params
+        last = max(j for (_, j) in checkpoints) if checkpoints else None
+        if last is None or any((seed, last) not in checkpoints for seed in seeds):
+            raise RunError(f"{run_dir} is finished but its final checkpoints are missing from population/")
+        params = jax.tree.map(lambda *x: jnp.stack(x), *[checkpoints[(seed, last)] for seed in seeds])
+    return RunResult(config=config, seeds=seeds, params=params, checkpoints=checkpoints,
                      checkpoint_paths=ckpt_paths, metrics=metrics, network=network)
 
 
