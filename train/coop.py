@@ -2,6 +2,12 @@
 mean play is closest to it, and a PPO agent trained against that member. Resumable; writes RUN_DIR/coop.json,
 from which the AA agent is built.
 
+Each model starts in self-play and meets its partner more and more: the chance that an episode's partner is the
+model itself falls linearly from 1 to 0 over the whole run (default ``--self-play-mix 0,TOTAL``: the 2019
+PPO_BC warm-up stretched over training). Trained against its partner alone from the start (``--self-play-mix
+0,0``, the study's recipe), a model learns only that partner's game and does not carry over to unseen partners
+(both are measured in the README's AA section).
+
     python train/coop.py --population runs/fcp_cramped_room/stage1 \\
         --archetypes results/archetypes/cramped_room/archetypes.json --playdata results/playdata/cramped_room
 """
@@ -20,7 +26,13 @@ def main(argv=None):
     p.add_argument("--run-dir", default=None, help="default: runs/coop_<layout>")
     p.add_argument("--seed", type=int, default=0)
     add_ppo_args(p)
+    p.set_defaults(self_play_mix=None)
+    p._option_string_actions["--self-play-mix"].help = (
+        "START,END env steps over which the chance of a self-play episode falls from 1 to 0 "
+        "(default: 0,TOTAL_ENV_STEPS; 0,0 = the partner only)")
     a = p.parse_args(argv)
+    if a.self_play_mix is None:
+        a.self_play_mix = (0, a.total_env_steps)
     config = config_from_args(a, num_envs=a.num_envs, checkpoint_fractions=(1.0,))
     run_dir = a.run_dir or f"runs/coop_{config.layout}"
     out = train_coop_models(a.population, a.archetypes, a.playdata, config, run_dir, seed=a.seed,
