@@ -665,9 +665,12 @@ def plot_simplex(weights: np.ndarray, path, labels=None, color=None, title: str 
     xy = weights @ corners
     fig, ax = plt.subplots(figsize=(5.5, 5.2))
     ax.fill(*corners.T, facecolor="none", edgecolor="k", lw=1)
-    sc = ax.scatter(xy[:, 0], xy[:, 1], s=5, alpha=0.5, c=color, cmap="viridis")
+    sc = ax.scatter(xy[:, 0], xy[:, 1], s=5, alpha=0.5, c=color, cmap="viridis" if color is not None else None)
     for i, (x, y) in enumerate(corners):
-        ax.annotate(labels[i] if labels else f"A{i + 1}", (x * 1.1, y * 1.1), ha="center", va="center")
+        ax.annotate(labels[i] if labels else f"A{i + 1}", (x * 1.1, y * 1.1), ha="center", va="center",
+                    annotation_clip=False)
+    ax.set_xlim(-1.2, 1.2)
+    ax.set_ylim(min(corners[:, 1].min(), -0.5) - 0.15, 1.2)
     if color is not None:
         fig.colorbar(sc, ax=ax, shrink=0.7, label="score")
     ax.set_aspect("equal")
