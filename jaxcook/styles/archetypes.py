@@ -85,23 +85,8 @@ def _gauss_jordan(mm: list[list[jax.Array]], floor: jax.Array):
     (no pivoting, no LAPACK). Returns (inverse as a nested list, ok) where ``ok`` is False wherever a pivot fell
     to ``floor`` or below (a degenerate face: its vertices are affinely dependent)."""
     q = len(mm)
-    a = [list(row) for row in mm]
     one, zero = jnp.ones_like(mm[0][0]), jnp.zeros_like(mm[0][0])
-    inv = [[one if i == j else zero for j in range(q)] for i in range(q)]
-    ok = jnp.ones(mm[0][0].shape, bool)
-    for i in range(q):
-        good = a[i][i] > floor
-        ok = ok & good
-        piv = jnp.where(good, a[i][i], 1.0)
-        ra = [v / piv for v in a[i]]
-        ri = [v / piv for v in inv[i]]
-        for r in range(q):
-            if r != i:
-                f = a[r][i]
-                a[r] = [x - f * y for x, y in zip(a[r], ra)]
-                inv[r] = [x - f * y for x, y in zip(inv[r], ri)]
-        a[i], inv[i] = ra, ri
-    return inv, ok
+    return _slot_solve(mm, [[one if i == j else zero for j in range(q)] for i in range(q)], floor)
 
 
 @jax.jit
@@ -181,8 +166,9 @@ def convex_weights(z: jax.Array, xt: jax.Array, xx: jax.Array | None = None):
 
 
 def _slot_solve(h: list, rhs: list, floor: jax.Array):
-    """Gauss-Jordan on SPD matrices ``h`` (a p x p nested list of [n] arrays) with right-hand sides ``rhs`` (a
-    list of p lists of [n] arrays): (solution as a list of p lists, ok [n])."""
+    """Gauss-Jordan on SPD matrices ``h`` (a p x p nested list of equal-shape arrays, no pivoting) with
+    right-hand sides ``rhs`` (a list of p lists of such arrays): (solution as a list of p lists, ok) where
+    ``ok`` is False wherever a pivot fell to ``floor`` or below."""
     h = [list(row) for row in h]
     rhs = [list(row) for row in rhs]
     p = len(h)
