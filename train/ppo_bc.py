@@ -2,7 +2,11 @@
 train/bc.py). Resumable: run again with the same arguments to continue.
 
     python train/ppo_bc.py --layout cramped_room --seeds 3           # partner: runs/bc/cramped_room/train
-    python train/ppo_bc.py --layout counter_circuit --total-env-steps 5000000 --self-play-mix 0,1000000
+    python train/ppo_bc.py --layout counter_circuit --total-env-steps 3000000 --shaping-horizon 1500000
+
+By default the learner starts in self-play and meets the BC partner more and more (the chance of a self-play
+episode falls from 1 to 0 over the run); with the BC partner alone (``--self-play-mix 0,0``) PPO_BC loses to
+PPO_SP with H_proxy on coordination_ring (README, human-data section).
 """
 
 import argparse
@@ -22,7 +26,13 @@ def main(argv=None):
     p.add_argument("--bc-root", default="runs/bc", help="where train/bc.py put the models (default: %(default)s)")
     p.add_argument("--stuck-time", type=int, default=3, help="the BC agent's unstuck rule, 0 = off (default: 3)")
     add_ppo_args(p)
+    p.set_defaults(self_play_mix=None)
+    p._option_string_actions["--self-play-mix"].help = (
+        "START,END env steps over which the chance that an episode's partner is the learner itself falls from 1 "
+        "to 0 (default: 0,TOTAL_ENV_STEPS, the 2019 self-play warm-up over the run; 0,0 = the BC partner only)")
     args = p.parse_args(argv)
+    if args.self_play_mix is None:
+        args.self_play_mix = (0, args.total_env_steps)
     config = config_from_args(args)
     bc = args.bc or [str(bc_model_dir(args.bc_root, config.layout, "train") / "model.ckpt")]
     run_dir = args.run_dir or f"runs/ppo_bc_{config.layout}"
