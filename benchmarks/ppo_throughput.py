@@ -34,8 +34,12 @@ def main(argv=None):
     p.add_argument("--chunk-updates", type=int, default=5)
     p.add_argument("--ippo", action="store_true", help="also train the JaxMARL IPPO peer in the same run")
     p.add_argument("--ippo-updates", type=int, default=300, help="peer updates timed (x 2,048 env steps)")
+    p.add_argument("--split", action="store_true",
+                   help="only measure where an update's time goes: 1 vs 4 epochs, 5-update chunks, median of 3")
     p.add_argument("--out", default="benchmarks/results/ppo_throughput.json")
     args = p.parse_args(argv)
+    if args.split:
+        return time_split(args.layout)
     cfg = ppo_config(layout=args.layout)
     init, chunk, _ = make_train(cfg)
     keys = jnp.stack([jax.random.PRNGKey(s) for s in range(args.seeds)])
@@ -70,6 +74,28 @@ def main(argv=None):
     print(json.dumps({k: v for k, v in result.items() if k not in ("history",)}, default=str))
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(result, indent=1))
+
+
+def time_split(layout: str) -> None:
+    """Seconds per update with 1 and with 4 PPO epochs: the difference / 3 is one epoch over the batch, the
+    rest the rollout and GAE."""
+    per_update = {}
+    for epochs in (1, 4):
+        init, chunk, _ = make_train(ppo_config(layout=layout, update_epochs=epochs))
+        ts = jax.jit(init)(jax.random.PRNGKey(0))
+        step = jax.jit(chunk, static_argnums=1).lower(ts, 5, None).compile()
+        ts, m, _ = step(ts, None)
+        jax.block_until_ready(m)
+        times = []
+        for _ in range(3):
+            t0 = time.perf_counter()
+            ts, m, _ = step(ts, None)
+            jax.block_until_ready(m)
+            times.append(time.perf_counter() - t0)
+        per_update[epochs] = float(np.median(times)) / 5
+    epoch = (per_update[4] - per_update[1]) / 3
+    print(f"s per update: 1 epoch {per_update[1]:.3f}, 4 epochs {per_update[4]:.3f}; one epoch {epoch:.3f}, rollout + "
+          f"GAE {per_update[1] - epoch:.3f}; the 4 epochs are {100 * 4 * epoch / per_update[4]:.0f}% of an update")
 
 
 def bench_ippo(layout: str, updates: int, chunk: int) -> dict:
