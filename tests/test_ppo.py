@@ -291,3 +291,17 @@ def test_crossplay_table_and_files(tiny_run, tmp_path):
     assert files["table"].read_text().count("\n") == 5 and files["png"].stat().st_size > 1000
     with pytest.raises(EvalError, match="no checkpoints"):
         checkpoint_paths([tmp_path])
+
+
+def test_cli_warm_up_default_spans_the_run_and_can_be_turned_off():
+    import argparse
+
+    from jaxcook.rl.cli import add_ppo_args, config_from_args
+
+    p = argparse.ArgumentParser()
+    add_ppo_args(p, warm_up=True)
+    assert config_from_args(p.parse_args(["--total-env-steps", "3000000"])).self_play_mix == (0, 3_000_000)
+    assert config_from_args(p.parse_args(["--self-play-mix", "0,0"])).self_play_mix == (0, 0)
+    plain = argparse.ArgumentParser()
+    add_ppo_args(plain)
+    assert config_from_args(plain.parse_args([])).self_play_mix == (0, 0)

@@ -25,14 +25,8 @@ def main(argv=None):
     p.add_argument("--playdata", required=True, help="the play-data table (path without suffix)")
     p.add_argument("--run-dir", default=None, help="default: runs/coop_<layout>")
     p.add_argument("--seed", type=int, default=0)
-    add_ppo_args(p)
-    p.set_defaults(self_play_mix=None)
-    p._option_string_actions["--self-play-mix"].help = (
-        "START,END env steps over which the chance of a self-play episode falls from 1 to 0 "
-        "(default: 0,TOTAL_ENV_STEPS; 0,0 = the partner only)")
+    add_ppo_args(p, warm_up=True)
     a = p.parse_args(argv)
-    if a.self_play_mix is None:
-        a.self_play_mix = (0, a.total_env_steps)
     config = config_from_args(a, num_envs=a.num_envs, checkpoint_fractions=(1.0,))
     run_dir = a.run_dir or f"runs/coop_{config.layout}"
     out = train_coop_models(a.population, a.archetypes, a.playdata, config, run_dir, seed=a.seed,

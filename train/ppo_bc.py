@@ -25,14 +25,8 @@ def main(argv=None):
                    help="BC partner checkpoint(s) (default: <bc-root>/<layout>/train/model.ckpt)")
     p.add_argument("--bc-root", default="runs/bc", help="where train/bc.py put the models (default: %(default)s)")
     p.add_argument("--stuck-time", type=int, default=3, help="the BC agent's unstuck rule, 0 = off (default: 3)")
-    add_ppo_args(p)
-    p.set_defaults(self_play_mix=None)
-    p._option_string_actions["--self-play-mix"].help = (
-        "START,END env steps over which the chance that an episode's partner is the learner itself falls from 1 "
-        "to 0 (default: 0,TOTAL_ENV_STEPS, the 2019 self-play warm-up over the run; 0,0 = the BC partner only)")
+    add_ppo_args(p, warm_up=True)
     args = p.parse_args(argv)
-    if args.self_play_mix is None:
-        args.self_play_mix = (0, args.total_env_steps)
     config = config_from_args(args)
     bc = args.bc or [str(bc_model_dir(args.bc_root, config.layout, "train") / "model.ckpt")]
     run_dir = args.run_dir or f"runs/ppo_bc_{config.layout}"

@@ -10,11 +10,20 @@ import numpy as np
 from jaxcook.rl.ppo import PPOConfig, ppo_config
 
 
-def add_ppo_args(p: argparse.ArgumentParser) -> None:
-    """One ``--flag`` per PPOConfig field, defaults from PPOConfig, plus ``--chunk-updates``."""
+def add_ppo_args(p: argparse.ArgumentParser, warm_up: bool = False) -> None:
+    """One ``--flag`` per PPOConfig field, defaults from PPOConfig, plus ``--chunk-updates``.
+
+    ``warm_up`` (scripts that train against partners): ``--self-play-mix`` defaults to the whole run, so the
+    learner starts in self-play and meets its partners more and more (resolved by :func:`config_from_args`)."""
     for f in dataclasses.fields(PPOConfig):
         flag = "--" + f.name.replace("_", "-")
         default = f.default
+        if warm_up and f.name == "self_play_mix":
+            p.add_argument(flag, type=lambda v: tuple(int(float(x)) for x in v.split(",")), default=None,
+                           help="START,END env steps over which the chance that an episode's partner is the learner "
+                                "itself falls linearly from 1 to 0 (default: 0,TOTAL_ENV_STEPS, the whole run; "
+                                "0,0 = the partners only)")
+            continue
         if isinstance(default, bool):
             p.add_argument(flag, type=lambda v: v.lower() in ("1", "true", "yes"), default=default,
                            help=f"(default: {default})")
@@ -30,6 +39,8 @@ def add_ppo_args(p: argparse.ArgumentParser) -> None:
 def config_from_args(args: argparse.Namespace, **overrides) -> PPOConfig:
     values = {f.name: getattr(args, f.name) for f in dataclasses.fields(PPOConfig)}
     values.update(overrides)
+    if values.get("self_play_mix") is None:  # add_ppo_args(warm_up=True): self-play warm-up over the whole run
+        values["self_play_mix"] = (0, int(values.get("total_env_steps", PPOConfig.total_env_steps)))
     return ppo_config(**values)
 
 
