@@ -12,12 +12,14 @@ and uniform scaling; jaxcook's default scaling is of that kind).
 * ``py_pcha==0.1.3`` (PCHA, FurthestSum start, 500 iterations, tol 1e-6; needs numpy < 2, so it runs in its own
   virtual environment via ``--pcha-python``), ``archetypes==0.12.2`` (``AA``, default ``pgd`` and
   ``init="furthest_sum"``; ``--archetypes-python``) and ``archetypax==0.1.2`` (``--archetypax-python``, off by
-  default: Adam on a penalised objective, minutes per fit): each in a subprocess, ``--peer-restarts`` seeds
-  per K, best RSS kept; their time is the sum over the restarts. Peers that are missing are reported so.
+  default: Adam on a penalised objective, minutes per fit): each in a subprocess (its progress on stderr),
+  ``--peer-restarts`` seeds per K (``--archetypes-restarts`` for archetypes alone, ~40 s per fit here), best
+  RSS kept; their time is the sum over the restarts. Peers that are missing are reported so.
 
 Machine, load average, versions recorded.
 
-    python benchmarks/aa_fit.py --data results/playdata/cramped_room --pcha-python /tmp/pcha_venv/bin/python
+    python benchmarks/aa_fit.py --data results/playdata/cramped_room --pcha-python /tmp/pcha_venv/bin/python \
+        --archetypes-python /tmp/aax_venv/bin/python --archetypes-restarts 2    # the README's table
 """
 
 import argparse
