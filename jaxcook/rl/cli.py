@@ -10,6 +10,11 @@ import numpy as np
 from jaxcook.rl.ppo import PPOConfig, ppo_config
 
 
+def steps_pair(v: str) -> tuple[int, int]:
+    """``"START,END"`` env steps (``1e6`` notation allowed) as a pair of ints: the self-play mix flags."""
+    return tuple(int(float(x)) for x in v.split(","))
+
+
 def add_ppo_args(p: argparse.ArgumentParser, warm_up: bool = False) -> None:
     """One ``--flag`` per PPOConfig field, defaults from PPOConfig, plus ``--chunk-updates``.
 
@@ -19,7 +24,7 @@ def add_ppo_args(p: argparse.ArgumentParser, warm_up: bool = False) -> None:
         flag = "--" + f.name.replace("_", "-")
         default = f.default
         if warm_up and f.name == "self_play_mix":
-            p.add_argument(flag, type=lambda v: tuple(int(float(x)) for x in v.split(",")), default=None,
+            p.add_argument(flag, type=steps_pair, default=None,
                            help="START,END env steps over which the chance that an episode's partner is the learner "
                                 "itself falls linearly from 1 to 0 (default: 0,TOTAL_ENV_STEPS, the whole run; "
                                 "0,0 = the partners only)")
