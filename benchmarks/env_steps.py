@@ -1,10 +1,12 @@
 """Environment throughput: jaxcook vs JaxMARL 0.2.0's Overcooked vs the reference engine, in one run.
 
 One env-step = one joint transition of both players. Every engine gets the same work per step: uniformly
-random joint actions, auto-reset at the 400-step horizon (episode clocks staggered so resets happen inside
+random joint actions (one ``jax.random.bits`` draw mod 6 per step, the same sampler for all), auto-reset at the 400-step horizon (episode clocks staggered so resets happen inside
 the timed window), and the 26-channel lossless observation of both players computed every step and kept
-the way a PPO runner keeps it: in the scan carry (PureJaxRL's ``last_obs``), returned at the end. The JAX engines run ``jit(scan(vmap(step)))``
-with per-env keys split every step; compile time is measured apart from run time (median of repeats,
+the way a PPO runner keeps it: in the scan carry (PureJaxRL's ``last_obs``), returned at the end. jaxcook is
+measured twice: ``jit(scan(vmap(Overcooked.step)))`` with per-env keys split every step, as JaxMARL runs, and
+its batch-minor engine ``BatchedOvercooked`` (env axis last, one key per step; every output equal to the vmapped
+one, ``tests/test_batched.py``). Compile time is measured apart from run time (median of repeats,
 ``block_until_ready`` on the checksum). The reference engine runs single-process (its ``mdp`` API).
 
     python benchmarks/env_steps.py                  # full table (a few minutes on 2 cores)
@@ -33,7 +35,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from jaxcook.env import Overcooked, make_params  # noqa: E402
+from jaxcook.env import BatchedOvercooked, Overcooked, make_params  # noqa: E402
 
 HORIZON = 400
 JAXMARL_NAMES = {"cramped_room": "cramped_room", "counter_circuit": "counter_circuit"}
@@ -72,6 +74,12 @@ def _time(fn, args, repeats):
     return compile_s, float(np.median(times)), out
 
 
+def random_actions(key: jax.Array, shape: tuple[int, ...]) -> jax.Array:
+    """Uniform actions 0..5: one draw of random bits mod 6, the same sampler for every engine (``randint``
+    costs two draws, and at 4,096 envs its threefry loops alone took about a third of a jaxcook step)."""
+    return (jax.random.bits(key, shape, jnp.uint32) % 6).astype(jnp.int32)
+
+
 def bench_jaxcook(layout: str, n: int, t: int, repeats: int, obs: str):
     env = Overcooked(obs=obs)
     params = make_params(layout)
@@ -86,12 +94,35 @@ def bench_jaxcook(layout: str, n: int, t: int, repeats: int, obs: str):
         def body(carry, _):
             key, state, obs, cs = carry
             key, ka, ks = jax.random.split(key, 3)
-            actions = jax.random.randint(ka, (n, 2), 0, 6, dtype=jnp.int32)
+            actions = random_actions(ka, (n, 2))
             obs, state, reward, done, _ = vstep(jax.random.split(ks, n), state, actions, params)
             return (key, state, obs, cs + jnp.sum(reward).astype(jnp.int32)), None
 
         (key, state, obs, cs), _ = jax.lax.scan(body, (key, state, obs, jnp.int32(0)), None, length=t)
         return cs, obs, state  # the final state too: its event counters must be computed every step
+
+    compile_s, run_s, _ = _time(rollout, (key, state, obs0, params), repeats)
+    return {"compile_s": compile_s, "steps_per_s": n * t / run_s}
+
+
+def bench_batched(layout: str, n: int, t: int, repeats: int):
+    """jaxcook's batch-minor engine (``BatchedOvercooked``): the same steps, env axis last, one key per step."""
+    env = BatchedOvercooked(obs="lossless26")
+    params = make_params(layout)
+    key = jax.random.PRNGKey(0)
+    obs0, state = jax.jit(env.reset)(jax.random.split(key, n), params)
+    state = state.replace(time=jax.random.randint(key, (n,), 0, HORIZON, dtype=jnp.int32))
+
+    def rollout(key, state, obs, params):
+        def body(carry, _):
+            key, state, obs, cs = carry
+            key, ka, ks = jax.random.split(key, 3)
+            actions = random_actions(ka, (2, n))
+            obs, state, reward, done, _ = env.step(ks, state, actions, params)
+            return (key, state, obs, cs + jnp.sum(reward).astype(jnp.int32)), None
+
+        (key, state, obs, cs), _ = jax.lax.scan(body, (key, state, obs, jnp.int32(0)), None, length=t)
+        return cs, obs, state
 
     compile_s, run_s, _ = _time(rollout, (key, state, obs0, params), repeats)
     return {"compile_s": compile_s, "steps_per_s": n * t / run_s}
@@ -124,8 +155,9 @@ def bench_jaxmarl(layout: str, n: int, t: int, repeats: int):
     def rollout(key, state, obs):
         def body(carry, _):
             key, state, obs, cs = carry
-            key, k0, k1, ks = jax.random.split(key, 4)
-            actions = {"agent_0": jax.random.randint(k0, (n,), 0, 6), "agent_1": jax.random.randint(k1, (n,), 0, 6)}
+            key, ka, ks = jax.random.split(key, 3)
+            a = random_actions(ka, (2, n))
+            actions = {"agent_0": a[0], "agent_1": a[1]}
             obs, state, reward, _, _ = vstep(jax.random.split(ks, n), state, actions)
             cs = cs + jnp.sum(reward["agent_0"]).astype(jnp.int32)
             return (key, state, obs, cs), None
@@ -176,14 +208,21 @@ def main(argv=None) -> int:
         for n in ns:
             t = max(16, min(args.steps, args.max_env_steps // n))
             ours = bench_jaxcook(layout, n, t, args.repeats, args.obs)
+            fast = bench_batched(layout, n, t, args.repeats) if args.obs == "lossless26" else None
             peer = bench_jaxmarl(layout, n, t, args.repeats) if use_jaxmarl else None
-            row = {"layout": layout, "n_envs": n, "steps": t, "jaxcook": ours, "jaxmarl": peer, "reference": ref}
+            row = {"layout": layout, "n_envs": n, "steps": t, "jaxcook": ours, "jaxcook_batched": fast,
+                   "jaxmarl": peer, "reference": ref}
             rows.append(row)
-            line = f"{layout:16s} N={n:6d}  jaxcook {ours['steps_per_s']:12,.0f}/s (compile {ours['compile_s']:.1f}s)"
+            line = f"{layout:16s} N={n:6d}  jaxcook vmap {ours['steps_per_s']:11,.0f}/s (compile {ours['compile_s']:.1f}s)"
+            if fast:
+                line += f"  batched {fast['steps_per_s']:11,.0f}/s (compile {fast['compile_s']:.1f}s)"
             if peer:
                 line += f"  jaxmarl {peer['steps_per_s']:11,.0f}/s  x{ours['steps_per_s'] / peer['steps_per_s']:.1f}"
+                if fast:
+                    line += f" / x{fast['steps_per_s'] / peer['steps_per_s']:.1f}"
             if ref:
-                line += f"  reference {ref['steps_per_s']:8,.0f}/s  x{ours['steps_per_s'] / ref['steps_per_s']:.0f}"
+                best = max(ours["steps_per_s"], fast["steps_per_s"] if fast else 0.0)
+                line += f"  reference {ref['steps_per_s']:8,.0f}/s  x{best / ref['steps_per_s']:.0f}"
             print(line, flush=True)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)

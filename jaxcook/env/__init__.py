@@ -2,6 +2,7 @@
 
 from jaxcook.env.dynamics import empty_state, reset_state, transition
 from jaxcook.env.env import OBSERVATIONS, AutoResetInfo, Overcooked, check_actions, make_batched_params, make_params
+from jaxcook.env.batched import BatchedOvercooked, to_batch_major, to_batch_minor
 from jaxcook.env.interop import StateDictError, parse_state_string, state_from_dict, state_to_dict
 from jaxcook.env.layouts import (
     CLASSIC_LAYOUTS,

@@ -1,0 +1,450 @@
+"""The batch-minor engine: the same dynamics and observations over a batch of N envs stored batch *last*.
+
+``jax.vmap(env.step)`` stores a batch with the env axis first: a grid is ``[N, H, W]``, an observation
+``[N, 2, W, H, 26]``. XLA's CPU backend vectorises along the minor-most axis, so every elementwise op on such
+a batch runs over rows of 5 or 26 bytes, and a 26-wide minor axis is several times slower to write than the
+same bytes with the env axis minor (``benchmarks/env_steps.py`` has the numbers). This module runs the very
+same rules with every leaf holding the env axis **last**: ``obj`` is ``[H, W, N]``, ``pos`` ``[2, 2, N]``,
+the observation ``[2, W, H, 26, N]``, so each op is one vectorised loop over the envs.
+
+The contract (``tests/test_batched.py``: all 91,102 human-data transitions, random rollouts with auto-reset on
+all five layouts under both rule sets, scripted rollouts that cook and deliver): every output leaf equals
+``jnp.moveaxis(vmapped_leaf, 0, -1)`` of the per-env engine (:mod:`jaxcook.env.dynamics`,
+:mod:`jaxcook.env.observations`), bit for bit. Use :func:`to_batch_minor` / :func:`to_batch_major` to move
+states between the two. One layout per batch (it may be padded); mixed-layout batches (stacked params) stay
+with the vmapped engine. ``step`` takes one key for the whole batch (used only with ``random_start``, split
+into one key per env, so it draws what ``vmap(Overcooked.step)`` draws with ``jax.random.split(key, N)``).
+
+    env = BatchedOvercooked(obs="lossless26")
+    obs, state = env.reset(keys, params)            # keys [N, 2]; obs [2, W, H, 26, N]
+    obs, state, reward, done, info = env.step(key, state, actions, params)   # actions [2, N]
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import ClassVar
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxcook.env.dynamics import reset_state
+from jaxcook.env.env import AutoResetInfo
+from jaxcook.env.layouts import Tile
+from jaxcook.env.observations import LOSSLESS26_CHANNELS
+from jaxcook.env.types import GRID_DTYPE, NUM_ACTIONS, Action, EnvParams, Event, Obj, Rules, State, StepInfo
+
+_I8 = GRID_DTYPE
+
+
+def to_batch_minor(tree):
+    """Move the leading env axis of every leaf of a vmapped pytree (state, info, obs) to the end."""
+    return jax.tree.map(lambda x: jnp.moveaxis(x, 0, -1), tree)
+
+
+def to_batch_major(tree):
+    """The inverse of :func:`to_batch_minor`: the trailing env axis back to the front."""
+    return jax.tree.map(lambda x: jnp.moveaxis(x, -1, 0), tree)
+
+
+def _check_params(params: EnvParams) -> None:
+    if params.layout.terrain.ndim != 2:
+        raise ValueError(
+            "the batch-minor engine takes one layout for the whole batch (params of one layout); "
+            f"got stacked params with terrain shape {params.layout.terrain.shape}: use jax.vmap(Overcooked.step)"
+        )
+
+
+def _materialize(tree):
+    """The same values, computed once into buffers before anything reads them.
+
+    XLA fuses cheap producers into every consumer: without this the observation's channel groups each
+    recompute the whole step (every grid write, the cooking, the reset) per element they write, which made
+    step + observation 1.9x slower than the two apart. ``optimization_barrier`` does not stop fusion on CPU; a
+    conditional does (both branches give the same values; the predicate is always true for a valid state).
+    """
+    leaves = jax.tree.leaves(tree)
+    pred = leaves[0].reshape(-1)[0] >= 0  # any traced value XLA cannot fold: both branches agree anyway
+    return jax.lax.cond(pred, lambda t: t, lambda t: jax.tree.map(lambda x: x + jnp.zeros((), x.dtype), t), tree)
+
+
+def _step_delta(direction: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """(dx, dy) of an orientation / move action 0..3 = N, S, E, W (0 for STAY and INTERACT)."""
+    dx = (direction == Action.EAST).astype(jnp.int32) - (direction == Action.WEST).astype(jnp.int32)
+    dy = (direction == Action.SOUTH).astype(jnp.int32) - (direction == Action.NORTH).astype(jnp.int32)
+    return dx, dy
+
+
+class _Grids:
+    """The four per-cell grids of a batch, flattened to ``[H * W, N]`` (a free reshape)."""
+
+    def __init__(self, state: State):
+        h, w, n = state.obj.shape
+        self.shape = (h, w, n)
+        self.obj = state.obj.reshape(h * w, n)
+        self.on = state.soup_onions.reshape(h * w, n)
+        self.to = state.soup_tomatoes.reshape(h * w, n)
+        self.tk = state.soup_tick.reshape(h * w, n)
+
+    @staticmethod
+    def read(grid: jax.Array, cell: jax.Array) -> jax.Array:
+        """``grid[cell[n], n]`` for every env n."""
+        return jnp.take_along_axis(grid, cell[None, :], axis=0, mode="clip")[0]
+
+    def state_fields(self) -> dict:
+        return {"obj": self.obj.reshape(self.shape), "soup_onions": self.on.reshape(self.shape),
+                    "soup_tomatoes": self.to.reshape(self.shape), "soup_tick": self.tk.reshape(self.shape)}
+
+
+def _sum_rows(x: jax.Array) -> jax.Array:
+    """``x.sum(0)`` as int32 by unrolled row adds: XLA:CPU's reduce over a major axis of ``[C, N]`` does not
+    vectorise over N and cost 100+ us per call at N = 4096 (this is a few us)."""
+    rows = [x[k].astype(jnp.int32) for k in range(x.shape[0])]
+    total = rows[0]
+    for r in rows[1:]:
+        total = total + r
+    return total
+
+
+def _any_rows(x: jax.Array) -> jax.Array:
+    out = x[0]
+    for k in range(1, x.shape[0]):
+        out = out | x[k]
+    return out
+
+
+def _pot_summary(g: _Grids, params: EnvParams):
+    """``dynamics._pot_summary`` over the pot cells only (rows gathered by the layout's pot list)."""
+    lay = params.layout
+    w = lay.terrain.shape[1]
+    pot_cell = lay.pot_xy[:, 1] * w + lay.pot_xy[:, 0]  # [M]
+    real = lay.pot_mask[:, None]
+    obj, on, to, tk = (jnp.take(a, pot_cell, axis=0) for a in (g.obj, g.on, g.to, g.tk))  # [M, N]
+    has_soup = real & (obj == Obj.SOUP)
+    items = on + to
+    started = has_soup & (tk >= 0)
+    idle = has_soup & (tk < 0)
+    n_full = _sum_rows(started | (idle & (items >= 3)))
+    n_dish_need = _sum_rows(started | (idle & (items >= 1) & (items < 3)))
+    return n_full, n_dish_need, jnp.sum(lay.pot_mask, dtype=jnp.int32)
+
+
+def _interact(i: int, pos, dirs, held, held_soup, g: _Grids, action, params: EnvParams, terrain_flat, pots0):
+    """Player ``i``'s INTERACT on the batch as it stands (mirrors ``dynamics._interact`` line by line)."""
+    n_full0, n_dish_need0, num_pots = pots0
+    w = params.layout.terrain.shape[1]
+    other = 1 - i
+    dx, dy = _step_delta(dirs[i])
+    cell = (pos[i, 1] + dy) * w + (pos[i, 0] + dx)  # [N]
+    tile = jnp.take(terrain_flat, cell, mode="clip")
+    o = g.read(g.obj, cell)
+    s_on = g.read(g.on, cell)
+    s_to = g.read(g.to, cell)
+    s_tk = g.read(g.tk, cell)
+    hd = held[i]
+    other_held = held[other]
+
+    act = action == Action.INTERACT
+    empty_hands = hd == Obj.NONE
+    at_counter = act & (tile == Tile.COUNTER)
+    at_pot = act & (tile == Tile.POT)
+    drop = at_counter & ~empty_hands & (o == Obj.NONE)
+    pick = at_counter & empty_hands & (o != Obj.NONE)
+    onion_disp = act & (tile == Tile.ONION_DISPENSER) & empty_hands
+    tomato_disp = act & (tile == Tile.TOMATO_DISPENSER) & empty_hands
+    dish_disp = act & (tile == Tile.DISH_DISPENSER) & empty_hands
+    pot_soup = o == Obj.SOUP
+    idle = s_tk < 0
+    items = s_on + s_to
+    ready = pot_soup & ~idle & (s_tk >= params.cook_time)
+    start_cook = at_pot & empty_hands & (params.rules == Rules.INTERACT) & pot_soup & idle & (items > 0)
+    soup_take = at_pot & (hd == Obj.DISH) & ready
+    holds_ingredient = (hd == Obj.ONION) | (hd == Obj.TOMATO)
+    potting = at_pot & holds_ingredient & (~pot_soup | (idle & (items < 3)))
+    deliver = act & (tile == Tile.SERVING) & (hd == Obj.SOUP)
+
+    is_counter = (terrain_flat == Tile.COUNTER)[:, None]
+    dishes_on_counters = _any_rows((g.obj == Obj.DISH) & is_counter)
+    held_dishes = _sum_rows(held == Obj.DISH)
+    dish_pickup_useful = ~dishes_on_counters & (held_dishes < n_dish_need0)
+    all_full = n_full0 == num_pots
+    ingredient_pickup_useful = ~(all_full & (other_held != Obj.DISH))
+    ingredient_drop_useful = all_full & (other_held != Obj.DISH)
+    dish_drop_useful = (n_full0 == 0) & (other_held != Obj.ONION)
+
+    add_onion = potting & (hd == Obj.ONION)
+    add_tomato = potting & (hd == Obj.TOMATO)
+    old_on = jnp.where(pot_soup, s_on, 0)
+    old_to = jnp.where(pot_soup, s_to, 0)
+    new_on = old_on + add_onion
+    new_to = old_to + add_tomato
+    old_val = jnp.where(old_to == 0, params.soup_value, 0.0)
+    new_val = jnp.where(new_to == 0, params.soup_value, 0.0)
+    optimal = old_val == new_val
+    viable = new_val > 0
+    catastrophic = (old_val > 0) & (new_val == 0)
+    useless = old_val == 0
+
+    pick_onion = pick & (o == Obj.ONION)
+    pick_tomato = pick & (o == Obj.TOMATO)
+    pick_dish = pick & (o == Obj.DISH)
+    updates = {
+        Event.ONION_PICKUP: pick_onion | onion_disp,
+        Event.USEFUL_ONION_PICKUP: (pick_onion | onion_disp) & ingredient_pickup_useful,
+        Event.TOMATO_PICKUP: pick_tomato,
+        Event.USEFUL_TOMATO_PICKUP: pick_tomato & ingredient_pickup_useful,
+        Event.DISH_PICKUP: pick_dish | dish_disp,
+        Event.USEFUL_DISH_PICKUP: (pick_dish | dish_disp) & dish_pickup_useful,
+        Event.SOUP_PICKUP: (pick & (o == Obj.SOUP)) | soup_take,
+        Event.ONION_DROP: drop & (hd == Obj.ONION),
+        Event.USEFUL_ONION_DROP: drop & (hd == Obj.ONION) & ingredient_drop_useful,
+        Event.TOMATO_DROP: drop & (hd == Obj.TOMATO),
+        Event.USEFUL_TOMATO_DROP: drop & (hd == Obj.TOMATO) & ingredient_drop_useful,
+        Event.DISH_DROP: drop & (hd == Obj.DISH),
+        Event.USEFUL_DISH_DROP: drop & (hd == Obj.DISH) & dish_drop_useful,
+        Event.SOUP_DROP: drop & (hd == Obj.SOUP),
+        Event.POTTING_ONION: add_onion,
+        Event.POTTING_TOMATO: add_tomato,
+        Event.OPTIMAL_ONION_POTTING: add_onion & optimal,
+        Event.OPTIMAL_TOMATO_POTTING: add_tomato & optimal,
+        Event.VIABLE_ONION_POTTING: add_onion & viable,
+        Event.VIABLE_TOMATO_POTTING: add_tomato & viable,
+        Event.CATASTROPHIC_ONION_POTTING: add_onion & catastrophic,
+        Event.CATASTROPHIC_TOMATO_POTTING: add_tomato & catastrophic,
+        Event.USELESS_ONION_POTTING: add_onion & useless,
+        Event.USELESS_TOMATO_POTTING: add_tomato & useless,
+        Event.SOUP_DELIVERY: deliver,
+    }
+    ev = jnp.stack([updates[event] for event in Event])  # [E, N]
+
+    shaped = (
+        jnp.where(potting, params.onion_in_pot_reward, 0.0)
+        + jnp.where(dish_disp & dish_pickup_useful, params.dish_pickup_reward, 0.0)
+        + jnp.where(soup_take, params.soup_pickup_reward, 0.0)
+    )
+    hs_on, hs_to = held_soup[i, 0], held_soup[i, 1]
+    sparse = jnp.where(deliver & (hs_on == 3) & (hs_to == 0), params.soup_value, 0.0)
+
+    new_held = jnp.select(
+        [drop | potting | deliver, pick, onion_disp, tomato_disp, dish_disp, soup_take],
+        [Obj.NONE, o.astype(jnp.int32), Obj.ONION, Obj.TOMATO, Obj.DISH, Obj.SOUP],
+        hd,
+    )
+    takes_soup = (pick & (o == Obj.SOUP)) | soup_take
+    keep = ~(drop | deliver)
+    new_hs_on = jnp.where(takes_soup, s_on.astype(jnp.int32), jnp.where(keep, hs_on, 0))
+    new_hs_to = jnp.where(takes_soup, s_to.astype(jnp.int32), jnp.where(keep, hs_to, 0))
+
+    cell_obj = jnp.select([drop, pick | soup_take, potting], [hd, Obj.NONE, Obj.SOUP], o)
+    cell_on = jnp.select([drop, pick | soup_take, potting], [hs_on * (hd == Obj.SOUP), 0, new_on], s_on)
+    cell_to = jnp.select([drop, pick | soup_take, potting], [hs_to * (hd == Obj.SOUP), 0, new_to], s_to)
+    cell_tk = jnp.select(
+        [drop & (hd == Obj.SOUP), drop | pick | soup_take, start_cook], [params.cook_time, -1, 0], s_tk
+    )
+    # the per-env values to write, materialised: fused into the [C, N] masked writes they were recomputed per cell
+    cell, cell_obj, cell_on, cell_to, cell_tk = _materialize(
+        (cell, cell_obj.astype(_I8), cell_on.astype(_I8), cell_to.astype(_I8), cell_tk.astype(_I8)))
+    at_target = jnp.arange(g.obj.shape[0], dtype=jnp.int32)[:, None] == cell[None, :]
+    g.obj = jnp.where(at_target, cell_obj.astype(_I8)[None], g.obj)
+    g.on = jnp.where(at_target, cell_on.astype(_I8)[None], g.on)
+    g.to = jnp.where(at_target, cell_to.astype(_I8)[None], g.to)
+    g.tk = jnp.where(at_target, cell_tk.astype(_I8)[None], g.tk)
+    held = held.at[i].set(new_held.astype(jnp.int32))
+    held_soup = held_soup.at[i].set(jnp.stack([new_hs_on, new_hs_to]))
+    return held, held_soup, sparse, shaped, ev
+
+
+def transition(state: State, actions: jax.Array, params: EnvParams) -> tuple[State, StepInfo]:
+    """One joint step of every env, without reset. ``state`` batch-last; ``actions`` int [2, N]."""
+    _check_params(params)
+    terrain_flat = params.layout.terrain.reshape(-1)
+    w = params.layout.terrain.shape[1]
+    actions = actions.astype(jnp.int32)
+    actions = jnp.where((actions >= 0) & (actions < NUM_ACTIONS), actions, jnp.int32(Action.STAY))
+    g = _Grids(state)
+    pots0 = _pot_summary(g, params)
+    held, held_soup = state.held, state.held_soup
+    held, held_soup, sp0, sh0, ev0 = _interact(0, state.pos, state.dir, held, held_soup, g, actions[0], params,
+                                               terrain_flat, pots0)
+    held, held_soup, sp1, sh1, ev1 = _interact(1, state.pos, state.dir, held, held_soup, g, actions[1], params,
+                                               terrain_flat, pots0)
+
+    # movement (dynamics._move)
+    moving = actions < Action.STAY
+    dx, dy = _step_delta(actions)
+    cand = state.pos + jnp.stack([dx, dy], axis=1)  # [2 players, 2, N]
+    cand_floor = jnp.take(terrain_flat, cand[:, 1] * w + cand[:, 0], mode="clip") == Tile.FLOOR
+    new_pos = jnp.where((moving & cand_floor)[:, None], cand, state.pos)
+    new_dir = jnp.where(moving, actions, state.dir)
+    same_cell = (new_pos[0, 0] == new_pos[1, 0]) & (new_pos[0, 1] == new_pos[1, 1])
+    swap = ((new_pos[0, 0] == state.pos[1, 0]) & (new_pos[0, 1] == state.pos[1, 1])
+            & (new_pos[1, 0] == state.pos[0, 0]) & (new_pos[1, 1] == state.pos[0, 1]))
+    collided = same_cell | swap
+    new_pos = jnp.where(collided, state.pos, new_pos)
+
+    # environment effects (dynamics._cook), on the grids as the interactions left them (materialised: the four
+    # grids' cooking and reset each read the others, and fused they would recompute both interactions)
+    g.obj, g.on, g.to, g.tk = _materialize((g.obj, g.on, g.to, g.tk))
+    is_soup = g.obj == Obj.SOUP
+    tick = g.tk
+    auto = (params.rules == Rules.R2019) & is_soup & (tick < 0) & (g.on + g.to == 3)
+    tick = jnp.where(auto, jnp.zeros_like(tick), tick)
+    cooking = is_soup & (tick >= 0) & (tick < params.cook_time)
+    g.tk = jnp.where(cooking, tick + jnp.ones_like(tick), tick)
+
+    events = jnp.stack([ev0, ev1])  # [2, E, N]
+    sparse = jnp.stack([sp0, sp1]).astype(jnp.float32)
+    state = state.replace(
+        pos=new_pos, dir=new_dir.astype(jnp.int32), held=held, held_soup=held_soup, **g.state_fields(),
+        time=state.time + 1,
+        event_counts=state.event_counts + events.astype(jnp.int32),
+        sparse_return=state.sparse_return + (sparse[0] + sparse[1]),
+    )
+    info = StepInfo(sparse_by_player=sparse, shaped_by_player=jnp.stack([sh0, sh1]).astype(jnp.float32),
+                    events=events, collided=collided)
+    return state, info
+
+
+# ---- observations, batch-last
+
+_C26 = {name: k for k, name in enumerate(LOSSLESS26_CHANNELS)}
+_TERRAIN_CHANNELS = {"pot_loc": Tile.POT, "counter_loc": Tile.COUNTER, "onion_disp_loc": Tile.ONION_DISPENSER,
+                     "tomato_disp_loc": Tile.TOMATO_DISPENSER, "dish_disp_loc": Tile.DISH_DISPENSER,
+                     "serve_loc": Tile.SERVING}
+
+
+def lossless26(state: State, params: EnvParams, dtype=jnp.int8) -> jax.Array:
+    """``observations.lossless26`` of every env: ``[2, W, H, 26, N]`` (equal to the vmapped one, env axis last).
+
+    Built as ``[view, cell, channel, N]`` (cells x-major, a free reshape to ``[2, W, H, 26, N]``) from a few
+    channel groups, each one int8 expression broadcast from ``[cell, N]`` planes and ``[view, N]`` codes, joined
+    by one concatenate. On XLA:CPU the form matters more than the work: stacks inside the fused loop, 5-D
+    broadcasts or int32 arithmetic made the same observation 3-6x slower.
+    """
+    _check_params(params)
+    i8 = jnp.int8
+    terrain = params.layout.terrain.T.reshape(-1)  # [C] cells x-major, as the observation indexes [x, y]
+    h, w, n = state.obj.shape
+    cells = lambda a: jnp.transpose(a, (1, 0, 2)).reshape(w * h, n)
+    obj, s_on, s_to, tick = (cells(a) for a in (state.obj, state.soup_onions, state.soup_tomatoes, state.soup_tick))
+    player_cell = (state.pos[:, 0] * h + state.pos[:, 1]).astype(i8)  # [2, N]
+    cc = jnp.arange(w * h, dtype=i8)[:, None]  # [C, 1]
+    at = [cc == player_cell[p] for p in range(2)]  # [C, N]
+    is_pot = (terrain == Tile.POT)[:, None]
+    is_counter = (terrain == Tile.COUNTER)[:, None]
+    is_floor = (terrain == Tile.FLOOR)[:, None]
+    zero = jnp.zeros((), i8)
+
+    # objects outside pots: on a counter, or held (at the holder's cell; players never share a cell)
+    held, held_soup = state.held.astype(i8), state.held_soup.astype(i8)
+    here = [at[p] & is_floor for p in range(2)]
+    held_obj = jnp.where(here[0], held[0], jnp.where(here[1], held[1], zero))
+    held_on = jnp.where(here[0], held_soup[0, 0], jnp.where(here[1], held_soup[1, 0], zero))
+    held_to = jnp.where(here[0], held_soup[0, 1], jnp.where(here[1], held_soup[1, 1], zero))
+    loose = jnp.where(is_floor, held_obj, jnp.where(is_counter, obj, zero))
+    soup_out = loose == Obj.SOUP
+    pot_soup = is_pot & (obj == Obj.SOUP)
+    idle = tick < 0
+    cooking_or_ready = pot_soup & ~idle
+    cook_time = params.cook_time.astype(i8)
+    # pot and soup contents (channels 16..21, the same in both views) from six planes: the soup's items at
+    # each cell (in a pot, on a counter or in a holder's hands), where they count as "in pot" (an idle pot)
+    # or "in soup" (a cooking or ready pot, or a finished soup outside), the cook time left and "done"
+    items_on = jnp.where(is_floor, held_on, s_on)
+    items_to = jnp.where(is_floor, held_to, s_to)
+    in_pot = pot_soup & idle
+    in_soup = cooking_or_ready | soup_out
+    remaining = jnp.where(cooking_or_ready, cook_time - tick, zero)
+    done = (cooking_or_ready & (tick >= cook_time)) | soup_out
+    # players (channels 0..9), the observer first: a player lights its loc channel and one orientation
+    code = jnp.stack([player_cell, player_cell[::-1]])  # [view, self/other, N]
+    dirs = state.dir.astype(i8)
+    dirs = jnp.stack([dirs, dirs[::-1]])
+    c4d = jnp.arange(w * h, dtype=i8)[None, :, None, None]  # [1, C, 1, 1]
+    ch = jnp.arange(10, dtype=i8)[None, None, :, None]
+    row = lambda a: a[:, None, None, :]
+    players = (((c4d == row(code[:, 0])) & ((ch == 0) | (ch == 2 + row(dirs[:, 0]))))
+               | ((c4d == row(code[:, 1])) & ((ch == 1) | (ch == 6 + row(dirs[:, 1])))))
+    # terrain (10..15): constants of the layout
+    tiles = jnp.stack([terrain == tile for tile in _TERRAIN_CHANNELS.values()], axis=-1)  # [C, 6]
+    tiles = jnp.broadcast_to(tiles[None, :, :, None], (2, w * h, 6, n))
+    # loose dishes / onions / tomatoes (22..24) and urgency (25)
+    loose_ch = jnp.where(loose == Obj.DISH, i8(0), jnp.where(loose == Obj.ONION, i8(1),
+                         jnp.where(loose == Obj.TOMATO, i8(2), i8(-1))))
+    urgent = (terrain != Tile.PAD)[:, None] & (params.horizon - state.time < 40)  # [C, N]
+    # materialised once (a few [C, N] planes), not recomputed for every view and channel of the output
+    items_on, items_to, in_pot, in_soup, remaining, done, loose_ch, urgent = _materialize(
+        (items_on, items_to, in_pot, in_soup, remaining, done, loose_ch, urgent))
+    c4 = jnp.arange(4, dtype=i8)[:, None]
+    rest = (c4 == loose_ch[:, None]) | ((c4 == 3) & urgent[:, None])  # [C, 4, N]
+    c6 = jnp.arange(6, dtype=i8)[:, None]
+    counted = jnp.where(c6 < 2, in_pot[:, None], in_soup[:, None])
+    items = jnp.where(c6 % 2 == 0, items_on[:, None], items_to[:, None])
+    contents = jnp.where(c6 < 4, jnp.where(counted, items, zero),
+                         jnp.where(c6 == 4, remaining[:, None], done[:, None].astype(i8)))  # [C, 6, N]
+    groups = [players, tiles, jnp.broadcast_to(contents[None], (2, w * h, 6, n)),
+              jnp.broadcast_to(rest[None], (2, w * h, 4, n))]
+    out = jnp.concatenate([g.astype(dtype) for g in groups], axis=2)
+    return out.reshape(2, w, h, len(LOSSLESS26_CHANNELS), n)
+
+
+OBSERVATIONS = {"lossless26": lossless26}
+
+
+@dataclasses.dataclass(frozen=True)
+class BatchedOvercooked:
+    """``Overcooked`` for a whole batch at once, env axis last (see the module docstring)."""
+
+    obs: str = "lossless26"
+    obs_dtype: type = jnp.int8
+    random_start: bool = False
+
+    num_agents: ClassVar[int] = 2
+    num_actions: ClassVar[int] = NUM_ACTIONS
+
+    def __post_init__(self):
+        if self.obs not in OBSERVATIONS:
+            raise ValueError(f"unknown observation {self.obs!r} for the batch-minor engine; "
+                             f"choose from {sorted(OBSERVATIONS)}")
+
+    def observe(self, state: State, params: EnvParams) -> jax.Array:
+        return OBSERVATIONS[self.obs](state, params, dtype=self.obs_dtype)
+
+    def reset(self, keys: jax.Array, params: EnvParams) -> tuple[jax.Array, State]:
+        """One start state per key (``keys``: [N, 2]); batch-last."""
+        state = to_batch_minor(jax.vmap(reset_state, in_axes=(0, None, None))(keys, params, self.random_start))
+        return self.observe(state, params), state
+
+    def step_env(self, state: State, actions: jax.Array, params: EnvParams):
+        """The bare transition of every env: (state, info). ``actions``: int [2, N] (player, env)."""
+        n = state.time.shape[-1]
+        if np.shape(actions) != (2, n):
+            raise ValueError(f"the batch-minor step takes actions of shape (2, N) = (2, {n}) (player, env); "
+                             f"got {np.shape(actions)}")
+        dtype = actions.dtype if isinstance(actions, jax.core.Tracer) else jnp.asarray(actions).dtype
+        if not jnp.issubdtype(dtype, jnp.integer):
+            raise ValueError(f"actions must be integers 0..{NUM_ACTIONS - 1}, got dtype {dtype}")
+        if not isinstance(actions, jax.core.Tracer):
+            a = np.asarray(actions)
+            if a.size and (a.min() < 0 or a.max() >= NUM_ACTIONS):
+                raise ValueError(f"actions must be in 0..{NUM_ACTIONS - 1} (N, S, E, W, STAY, INTERACT); "
+                                 f"got {a[(a < 0) | (a >= NUM_ACTIONS)][:5]}")
+        return transition(state, jnp.asarray(actions), params)
+
+    def step(self, key: jax.Array, state: State, actions: jax.Array, params: EnvParams):
+        """Every env one step, finished games reset: (obs, state, reward [N], done [N], info)."""
+        next_state, info = self.step_env(state, actions, params)
+        done = next_state.time >= params.horizon
+        n = done.shape[0]
+        if self.random_start:
+            fresh = to_batch_minor(jax.vmap(reset_state, in_axes=(0, None, None))(
+                jax.random.split(key, n), params, True))
+        else:
+            fresh = jax.tree.map(lambda x: x[..., None], reset_state(key, params, False))
+        out_state = _materialize(jax.tree.map(lambda r, x: jnp.where(done, r, x), fresh, next_state))
+        obs = self.observe(out_state, params)
+        reward = info.sparse_by_player[0] + info.sparse_by_player[1]
+        info = AutoResetInfo(**{f.name: getattr(info, f.name) for f in dataclasses.fields(StepInfo)},
+                             final_state=next_state)
+        return obs, out_state, reward, done, info

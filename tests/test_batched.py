@@ -1,0 +1,155 @@
+"""The batch-minor engine (``jaxcook.env.batched``) against the vmapped per-env engine: every leaf equal.
+
+The per-env engine is itself checked against the reference engine and the human data (test_reference_parity,
+test_human_replay); here the contract is ``batched(x) == moveaxis(vmap(per_env)(x), 0, -1)`` bit for bit, on
+all 91,102 recorded human transitions (rich in pickups, potting, soups and deliveries), on scripted
+rollouts that cook and deliver, and on random rollouts with auto-reset, for both rule sets.
+"""
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxcook.agents.scripted import scripted_joint_action
+from jaxcook.env import Overcooked, batched, make_batched_params, make_params, observations, transition
+from jaxcook.env.batched import BatchedOvercooked, to_batch_major, to_batch_minor
+from jaxcook.env.interop import state_from_arrays
+from jaxcook.env.layouts import build_layout, stack_layouts
+
+LAYOUTS = ("cramped_room", "asymmetric_advantages", "coordination_ring", "forced_coordination", "counter_circuit")
+
+
+def _assert_tree_equal(expected, got, what):
+    exp_leaves = jax.tree_util.tree_leaves_with_path(expected)
+    got_leaves = jax.tree.leaves(got)
+    assert len(exp_leaves) == len(got_leaves)
+    for (path, e), g in zip(exp_leaves, got_leaves):
+        name = jax.tree_util.keystr(path)
+        assert e.shape == g.shape, f"{what}{name}: shape {g.shape}, expected {e.shape}"
+        assert e.dtype == g.dtype, f"{what}{name}: dtype {g.dtype}, expected {e.dtype}"
+        bad = np.asarray(e != g)
+        assert not bad.any(), f"{what}{name}: {int(bad.sum())} entries differ"
+
+
+_vtransition = jax.jit(jax.vmap(transition, in_axes=(0, 0, None)))
+_btransition = jax.jit(batched.transition)
+_vobs = jax.jit(jax.vmap(observations.lossless26, in_axes=(0, None)))
+_bobs = jax.jit(batched.lossless26)
+
+
+def test_every_human_transition_and_observation_equals_the_vmapped_engine(human_data):
+    rows = 0
+    for layout in LAYOUTS:  # both splits in one batch: one compile per layout
+        trs = [data.layouts[layout] for data in human_data.values()]
+        fields = {k: np.concatenate([tr.states[k] for tr in trs]) for k in trs[0].states}
+        states = state_from_arrays(fields)
+        states = states.replace(event_counts=jnp.asarray(  # nonzero counters, to see them accumulate
+            np.random.default_rng(0).integers(0, 5, states.event_counts.shape), jnp.int32))
+        actions = jnp.asarray(np.concatenate([tr.actions for tr in trs]))
+        for rules in ("2019", "interact"):  # the rule set is a traced parameter: no recompile
+            params = make_params(layout, rules)
+            expected = _vtransition(states, actions, params)
+            got = _btransition(to_batch_minor(states), actions.T, params)
+            _assert_tree_equal(to_batch_minor(expected), got, f"{layout}/{rules} ")
+        _assert_tree_equal(to_batch_minor(_vobs(states, params)), _bobs(to_batch_minor(states), params),
+                           f"{layout} obs ")
+        rows += len(actions)
+    assert rows == 91102
+
+
+@functools.partial(jax.jit, static_argnames="policy")
+def _scan(state, bstate, keys, params, policy):
+    env, benv = Overcooked(), BatchedOvercooked()
+
+    def body(carry, k):
+        state, bstate, delivered = carry
+        actions = policy(k, state, params)  # [n, 2], from the per-env state
+        out = jax.vmap(env.step, in_axes=(None, 0, 0, None))(k, state, actions, params)
+        bout = benv.step(k, bstate, actions.T, params)
+        same = jax.tree.map(lambda e, g: jnp.all(e == g), to_batch_minor(out), bout)
+        delivered = delivered + jnp.sum(out[4].events[:, :, 15])
+        return (out[1], bout[1], delivered), jnp.all(jnp.stack(jax.tree.leaves(same)))
+
+    return jax.lax.scan(body, (state, bstate, jnp.int32(0)), keys)
+
+
+_PADDED = stack_layouts([build_layout(name) for name in LAYOUTS])  # one shape: one compile serves all five
+
+
+def _rollouts(layout, rules, n, steps, policy, seed=0, padded=True):
+    """Run both engines side by side (auto-reset, observations) and compare every output at every step.
+
+    ``padded``: the layout padded to the largest of the five (PAD cells), so all layouts share one compile."""
+    lay = jax.tree.map(lambda x: x[LAYOUTS.index(layout)], _PADDED) if padded else build_layout(layout)
+    params = make_params(lay, rules)
+    env, benv = Overcooked(), BatchedOvercooked()
+    key = jax.random.PRNGKey(seed)
+    obs, state = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(key, n), params)
+    state = state.replace(time=jax.random.randint(key, (n,), 0, 400, dtype=jnp.int32))  # resets inside the run
+    bobs, bstate = benv.reset(jax.random.split(key, n), params)
+    _assert_tree_equal(to_batch_minor(obs), bobs, "reset obs ")
+    bstate = bstate.replace(time=state.time)
+
+    (state, bstate, delivered), same = _scan(state, bstate, jax.random.split(key, steps), params, policy)
+    assert bool(jnp.all(same)), f"{layout}/{rules}: first differing step {int(jnp.argmin(same))}"
+    _assert_tree_equal(to_batch_minor(state), bstate, "final state ")
+    return int(delivered)
+
+
+def _random_policy(k, state, params):
+    n = state.time.shape[0]
+    a = jax.random.randint(k, (n, 2), 0, 6, dtype=jnp.int32)
+    return jnp.where(jax.random.uniform(jax.random.fold_in(k, 1), (n, 2)) < 0.3, 5, a)  # interact often
+
+
+def _scripted_policy(k, state, params):
+    keys = jax.random.split(k, state.time.shape[0])
+    return jax.vmap(scripted_joint_action, in_axes=(0, 0, None))(keys, state, params)
+
+
+@pytest.mark.parametrize("layout", LAYOUTS)
+def test_random_rollouts_with_auto_reset_match(layout):
+    for rules in ("2019", "interact"):
+        _rollouts(layout, rules, n=64, steps=120, policy=_random_policy)
+
+
+def test_scripted_rollouts_that_deliver_match():
+    delivered = _rollouts("cramped_room", "2019", n=16, steps=300, policy=_scripted_policy, padded=False)
+    assert delivered > 0  # the comparison covered cooking, plating and deliveries
+
+
+def test_random_start_draws_the_same_cells_as_the_vmapped_engine():
+    params = make_params("coordination_ring")
+    keys = jax.random.split(jax.random.PRNGKey(3), 32)
+    obs, state = jax.vmap(Overcooked(random_start=True).reset, in_axes=(0, None))(keys, params)
+    bobs, bstate = BatchedOvercooked(random_start=True).reset(keys, params)
+    _assert_tree_equal(to_batch_minor((obs, state)), (bobs, bstate), "random start ")
+    assert len({tuple(p) for p in np.asarray(state.pos[:, 0])}) > 1
+
+
+def test_layout_conversions_round_trip():
+    params = make_params("cramped_room")
+    _, state = jax.vmap(Overcooked().reset, in_axes=(0, None))(jax.random.split(jax.random.PRNGKey(0), 5), params)
+    minor = to_batch_minor(state)
+    assert minor.obj.shape == (4, 5, 5) and minor.pos.shape == (2, 2, 5) and minor.time.shape == (5,)
+    _assert_tree_equal(state, to_batch_major(minor), "round trip ")
+
+
+def test_bad_input_is_named():
+    params = make_params("cramped_room")
+    benv = BatchedOvercooked()
+    _, state = benv.reset(jax.random.split(jax.random.PRNGKey(0), 4), params)
+    with pytest.raises(ValueError, match=r"shape \(2, N\) = \(2, 4\)"):
+        benv.step(jax.random.PRNGKey(0), state, jnp.zeros((4, 2), jnp.int32), params)
+    with pytest.raises(ValueError, match="integers"):
+        benv.step(jax.random.PRNGKey(0), state, jnp.zeros((2, 4), jnp.float32), params)
+    with pytest.raises(ValueError, match=r"in 0\.\.5"):
+        benv.step(jax.random.PRNGKey(0), state, jnp.full((2, 4), 7, jnp.int32), params)
+    with pytest.raises(ValueError, match="one layout for the whole batch"):
+        benv.step(jax.random.PRNGKey(0), state, jnp.zeros((2, 4), jnp.int32),
+                  make_batched_params(["cramped_room", "cramped_room"]))
+    with pytest.raises(ValueError, match="unknown observation 'featurized96'"):
+        BatchedOvercooked(obs="featurized96")
