@@ -11,6 +11,7 @@ one, ``tests/test_batched.py``). Compile time is measured apart from run time (m
 
     python benchmarks/env_steps.py                  # full table (a few minutes on 2 cores)
     python benchmarks/env_steps.py --quick          # N in {1, 1024, 4096}, fewer repeats
+    python benchmarks/env_steps.py --breakdown --n-envs 4096   # where a batch-minor step's time goes
 
 JaxMARL is optional (``pip install 'jaxcook[bench]'``); the reference engine comes with the test extra.
 Results (with machine and versions) are also written as JSON (``--out``).
@@ -128,6 +129,45 @@ def bench_batched(layout: str, n: int, t: int, repeats: int):
     return {"compile_s": compile_s, "steps_per_s": n * t / run_s}
 
 
+def breakdown_batched(layout: str, n: int, t: int, repeats: int) -> dict:
+    """Where a batch-minor step's time goes, by ablation in one run: the action draw alone, + the transition
+    with auto-reset (as ``step`` runs it), + the observation (= the full step). us per step of the batch."""
+    from jaxcook.env.batched import _materialize, transition
+    from jaxcook.env.dynamics import reset_state
+
+    env = BatchedOvercooked(obs="lossless26")
+    params = make_params(layout)
+    key = jax.random.PRNGKey(0)
+    obs0, state = jax.jit(env.reset)(jax.random.split(key, n), params)
+    state = state.replace(time=jax.random.randint(key, (n,), 0, HORIZON, dtype=jnp.int32))
+
+    def make(stage):
+        def rollout(key, state, obs, params):
+            def body(carry, _):
+                key, state, obs, cs = carry
+                key, ka, ks = jax.random.split(key, 3)
+                actions = random_actions(ka, (2, n))
+                if stage == "actions":
+                    state = state.replace(time=state.time + actions[0])
+                elif stage == "full":
+                    obs, state, _, _, _ = env.step(ks, state, actions, params)
+                else:  # the transition with auto-reset, as BatchedOvercooked.step runs it, without observing
+                    state, _ = transition(state, actions, params)
+                    fresh = jax.tree.map(lambda x: x[..., None], reset_state(ks, params, False))
+                    done = state.time >= params.horizon
+                    state = _materialize(jax.tree.map(lambda r, x: jnp.where(done, r, x), fresh, state))
+                return (key, state, obs, cs + state.time[0]), None
+
+            (key, state, obs, cs), _ = jax.lax.scan(body, (key, state, obs, jnp.int32(0)), None, length=t)
+            return cs, obs, state
+        return rollout
+
+    us = {stage: _time(make(stage), (key, state, obs0, params), repeats)[1] / t * 1e6
+          for stage in ("actions", "transition", "full")}
+    return {"actions_us": us["actions"], "transition_us": us["transition"] - us["actions"],
+            "observation_us": us["full"] - us["transition"], "step_us": us["full"]}
+
+
 def jaxmarl_available() -> bool:
     try:
         with contextlib.redirect_stdout(sys.stderr), warnings.catch_warnings():
@@ -190,6 +230,8 @@ def main(argv=None) -> int:
     p.add_argument("--no-jaxmarl", action="store_true")
     p.add_argument("--no-reference", action="store_true")
     p.add_argument("--quick", action="store_true", help="N in {1, 1024, 4096}, 3 repeats")
+    p.add_argument("--breakdown", action="store_true",
+                   help="only the batch-minor engine's time split (actions / transition with reset / observation)")
     p.add_argument("--out", default="benchmarks/results/env_steps.json")
     args = p.parse_args(argv)
     if args.quick:
@@ -202,6 +244,15 @@ def main(argv=None) -> int:
     print(f"# machine: {info.get('cpu_model', '?')}, {info['cpu_count']} cores, jax {info.get('jax')}, "
           f"jaxmarl {info.get('jaxmarl', 'not installed')}, overcooked {info.get('overcooked', 'not installed')}",
           flush=True)
+    if args.breakdown:
+        for layout in layouts:
+            for n in ns:
+                t = max(16, min(args.steps, args.max_env_steps // n))
+                b = breakdown_batched(layout, n, t, args.repeats)
+                print(f"{layout:16s} N={n:6d}  step {b['step_us']:7.0f} us = actions {b['actions_us']:5.0f} + "
+                      f"transition with reset {b['transition_us']:5.0f} + observation {b['observation_us']:5.0f}"
+                      f"  ({n / b['step_us'] :.2f}M env-steps/s)", flush=True)
+        return 0
     rows = []
     for layout in layouts:
         ref = bench_reference(layout, args.reference_steps, args.repeats) if use_reference else None

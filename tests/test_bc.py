@@ -218,6 +218,28 @@ def test_human_proxy_evaluation_and_report(ppo_bc_run, bc_root, tmp_path):
     assert files["png"].stat().st_size > 10_000
 
 
+def test_bc_seed_spread_summarises_bc_models_of_several_seeds(ppo_bc_run, bc_root, cramped_slice, tmp_path):
+    from jaxcook.evaluation.human_proxy import BC_ROWS, bc_pairings, bc_seed_spread, bc_seed_table, evaluate_layout
+
+    other = tmp_path / "bc_seed2"
+    for split, seed in (("train", 2), ("test", 3)):
+        res = train_bc(cramped_slice, bc_config(epochs=3, seed=seed), log=lambda s: None)
+        save_bc(res, cramped_slice, other / "cramped_room" / split, split=split)
+    spread = bc_seed_spread(["cramped_room"], [bc_root, other], games=2, log=lambda s: None)["cramped_room"]
+    # the first root's rows are the BC rows of the full comparison (same games)
+    _, out, _, _ = ppo_bc_run
+    full = evaluate_layout("cramped_room", out, out, bc_root, games=2)["results"]
+    assert spread["per_root"][0] == {row: full[row] for row in BC_ROWS}
+    assert spread["per_root"][1] == bc_pairings("cramped_room", other, games=2)
+    for row in BC_ROWS:
+        means = np.array([r[row][0] for r in spread["per_root"]])
+        m, se, lo, hi = spread["summary"][row]
+        assert m == pytest.approx(means.mean()) and lo == means.min() and hi == means.max()
+        assert se == pytest.approx(means.std(ddof=1) / np.sqrt(2))
+    table = bc_seed_table({"cramped_room": spread})
+    assert "BC+H_proxy idx0" in table and "103.5" in table  # beside the published number
+
+
 def test_styles_study_comparison_and_report(ppo_bc_run, bc_root, tmp_path):
     from jaxcook.evaluation.styles_study import compare_runs, format_table, partner_scores, save_report
 

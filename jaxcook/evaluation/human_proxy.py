@@ -55,13 +55,62 @@ def _game_stat(returns: np.ndarray) -> tuple[float, float]:
     return float(r.mean()), float(r.std(ddof=1) / np.sqrt(r.size))
 
 
+def _load_bc_pair(layout: str, bc_root: str | Path, stuck_time: int):
+    """(BC_train policy, params, H_proxy policy, params) of one layout under ``bc_root``."""
+    net_bc, bc_train, meta_tr = load_bc(bc_model_dir(bc_root, layout, "train") / "model.ckpt", layout=layout)
+    net_h, h_proxy, meta_h = load_bc(bc_model_dir(bc_root, layout, "test") / "model.ckpt", layout=layout)
+    return (BCPolicy(net_bc, obs=meta_tr["obs"], stuck_time=stuck_time), bc_train,
+            BCPolicy(net_h, obs=meta_h["obs"], stuck_time=stuck_time), h_proxy)
+
+
+def bc_pairings(layout: str, bc_root: str | Path, games: int = 100, seed: int = 0, stuck_time: int = 3) -> dict:
+    """The BC rows of one layout (``BC+H_proxy`` both seatings, ``BC_train+BC_train``, ``H_proxy+H_proxy``):
+    ``{row: (mean, se across games)}``; the same games :func:`evaluate_layout` plays for them."""
+    bc_pol, bc_train, h_pol, h_proxy = _load_bc_pair(layout, bc_root, stuck_time)
+    env_params = make_params(layout, "2019")
+    keys = jax.random.split(jax.random.PRNGKey(seed), 8)
+    play = lambda pa, a, pb, b, k: np.asarray(jax.jit(  # noqa: E731
+        lambda k: play_both_seats(env_params, pa, a, pb, b, k, games))(k))
+    bc_h = play(bc_pol, bc_train, h_pol, h_proxy, keys[3])
+    return {"BC+H_proxy idx0": _game_stat(bc_h[0]), "BC+H_proxy idx1": _game_stat(bc_h[1]),
+            "BC_train+BC_train": _game_stat(play(bc_pol, bc_train, bc_pol, bc_train, keys[4])),
+            "H_proxy+H_proxy": _game_stat(play(h_pol, h_proxy, h_pol, h_proxy, keys[5]))}
+
+
+def bc_seed_spread(layouts: Sequence[str], bc_roots: Sequence[str | Path], games: int = 100, seed: int = 0,
+                   log=print) -> dict:
+    """The BC rows for BC models trained with different seeds (one ``train/bc.py --seed S --out ROOT`` per
+    root): per layout, each root's rows and, per row, the mean over roots with the SE across roots."""
+    out = {}
+    for lay in layouts:
+        per_root = []
+        for root in bc_roots:
+            log(f"[bc seeds] {lay}: {root}")
+            per_root.append(bc_pairings(lay, root, games, seed))
+        summary = {}
+        for row in BC_ROWS:
+            means = np.array([r[row][0] for r in per_root])
+            se = means.std(ddof=1) / np.sqrt(len(means)) if len(means) > 1 else 0.0
+            summary[row] = (float(means.mean()), float(se), float(means.min()), float(means.max()))
+        out[lay] = {"roots": [str(r) for r in bc_roots], "per_root": per_root, "summary": summary}
+    return out
+
+
+def bc_seed_table(spread: dict) -> str:
+    """Per layout and BC row: mean ± SE across BC seeds, [min, max], the published value and the ratio."""
+    lines = [f"{'layout':24s} {'pairing':20s} {'seeds mean ± se':>16s} {'[min, max]':>15s} {'2019':>7s} {'ratio':>6s}"]
+    for lay in [x for x in LAYOUT_ORDER if x in spread]:
+        for row in BC_ROWS:
+            m, se, lo, hi = spread[lay]["summary"][row]
+            pm = PUBLISHED_2019[row][LAYOUT_ORDER.index(lay)][0]
+            lines.append(f"{lay:24s} {row:20s} {m:9.1f} ±{se:5.1f} [{lo:6.1f},{hi:6.1f}] {pm:7.1f} {m / pm:6.2f}")
+    return "\n".join(lines)
+
+
 def evaluate_layout(layout: str, sp_run: str | Path, ppo_bc_run: str | Path, bc_root: str | Path,
                     games: int = 100, seed: int = 0, stuck_time: int = 3) -> dict:
     """``{pairing: (mean, se)}`` for one layout, plus the per-seed means under ``"seeds"``."""
-    net_bc, bc_train, meta_tr = load_bc(bc_model_dir(bc_root, layout, "train") / "model.ckpt", layout=layout)
-    net_h, h_proxy, meta_h = load_bc(bc_model_dir(bc_root, layout, "test") / "model.ckpt", layout=layout)
-    bc_pol = BCPolicy(net_bc, obs=meta_tr["obs"], stuck_time=stuck_time)
-    h_pol = BCPolicy(net_h, obs=meta_h["obs"], stuck_time=stuck_time)
+    h_pol, h_proxy = _load_bc_pair(layout, bc_root, stuck_time)[2:]
     env_params = make_params(layout, "2019")
     keys = jax.random.split(jax.random.PRNGKey(seed), 8)
     out, seeds = {}, {}
@@ -80,11 +129,7 @@ def evaluate_layout(layout: str, sp_run: str | Path, ppo_bc_run: str | Path, bc_
             sp = np.asarray(_seed_games(env_params, pol, stacked, None, None, keys[2], games, self_play=True))
             out["SP+SP"] = _seed_stat(sp)
             seeds["SP+SP"] = sp.mean(axis=(1, 2)).tolist()
-    bc_h = np.asarray(jax.jit(lambda k: play_both_seats(env_params, bc_pol, bc_train, h_pol, h_proxy, k, games))(keys[3]))
-    out["BC+H_proxy idx0"], out["BC+H_proxy idx1"] = _game_stat(bc_h[0]), _game_stat(bc_h[1])
-    bb = np.asarray(jax.jit(lambda k: play_both_seats(env_params, bc_pol, bc_train, bc_pol, bc_train, k, games))(keys[4]))
-    hh = np.asarray(jax.jit(lambda k: play_both_seats(env_params, h_pol, h_proxy, h_pol, h_proxy, k, games))(keys[5]))
-    out["BC_train+BC_train"], out["H_proxy+H_proxy"] = _game_stat(bb), _game_stat(hh)
+    out.update(bc_pairings(layout, bc_root, games, seed, stuck_time))
     return {"results": out, "seeds": seeds, "num_seeds": {"PPO_SP": len(seeds["SP+SP"]),
                                                           "PPO_BC": len(seeds["PPO_BC+H_proxy"])}}
 
