@@ -77,24 +77,54 @@ def _step_delta(direction: jax.Array) -> tuple[jax.Array, jax.Array]:
 
 
 class _Grids:
-    """The four per-cell grids of a batch, flattened to ``[H * W, N]`` (a free reshape)."""
+    """The four per-cell grids of a batch, flattened to ``[H * W, N]`` (a free reshape), and the cell writes of
+    the step so far. A write is one cell per env; reads see the writes before them, but the grids themselves
+    are written once, at the end (:meth:`written`): materialising the grids between the two players'
+    interactions cost four extra passes over every cell."""
+
+    NAMES = ("obj", "on", "to", "tk")
 
     def __init__(self, state: State):
         h, w, n = state.obj.shape
         self.shape = (h, w, n)
-        self.obj = state.obj.reshape(h * w, n)
-        self.on = state.soup_onions.reshape(h * w, n)
-        self.to = state.soup_tomatoes.reshape(h * w, n)
-        self.tk = state.soup_tick.reshape(h * w, n)
+        self.grids = {name: a.reshape(h * w, n) for name, a in
+                      zip(self.NAMES, (state.obj, state.soup_onions, state.soup_tomatoes, state.soup_tick))}
+        self.writes: list[tuple[jax.Array, dict]] = []  # (cell [N], {name: value [N]}) in order
 
-    @staticmethod
-    def read(grid: jax.Array, cell: jax.Array) -> jax.Array:
-        """``grid[cell[n], n]`` for every env n."""
-        return jnp.take_along_axis(grid, cell[None, :], axis=0, mode="clip")[0]
+    def read(self, name: str, cell: jax.Array) -> jax.Array:
+        """``grid[cell[n], n]`` for every env n, as the writes so far left it."""
+        value = jnp.take_along_axis(self.grids[name], cell[None, :], axis=0, mode="clip")[0]
+        for wcell, values in self.writes:
+            value = jnp.where(cell == wcell, values[name], value)
+        return value
 
-    def state_fields(self) -> dict:
-        return {"obj": self.obj.reshape(self.shape), "soup_onions": self.on.reshape(self.shape),
-                    "soup_tomatoes": self.to.reshape(self.shape), "soup_tick": self.tk.reshape(self.shape)}
+    def any_cell(self, pred, mask: jax.Array) -> jax.Array:
+        """Whether ``pred(obj)`` holds on any cell of ``mask`` ([C] bool), as the writes so far left the grid."""
+        c = self.grids["obj"].shape[0]
+        cells = jnp.arange(c, dtype=jnp.int32)[:, None]
+        untouched = mask[:, None]
+        for wcell, _ in self.writes:
+            untouched = untouched & (cells != wcell[None, :])
+        out = _any_rows(pred(self.grids["obj"]) & untouched)
+        for k, (wcell, values) in enumerate(self.writes):
+            last = jnp.ones_like(wcell, dtype=bool)
+            for later, _ in self.writes[k + 1:]:
+                last = last & (later != wcell)
+            out = out | (pred(values["obj"]) & jnp.take(mask, wcell, mode="clip") & last)
+        return out
+
+    def write(self, cell: jax.Array, **values: jax.Array) -> None:
+        self.writes.append((cell, values))
+
+    def written(self) -> dict:
+        """The grids with every write applied, ``[C, N]`` each."""
+        cells = jnp.arange(self.grids["obj"].shape[0], dtype=jnp.int32)[:, None]
+        out = {}
+        for name, grid in self.grids.items():
+            for wcell, values in self.writes:
+                grid = jnp.where(cells == wcell[None, :], values[name][None, :], grid)
+            out[name] = grid
+        return out
 
 
 def _sum_rows(x: jax.Array) -> jax.Array:
@@ -120,7 +150,7 @@ def _pot_summary(g: _Grids, params: EnvParams):
     w = lay.terrain.shape[1]
     pot_cell = lay.pot_xy[:, 1] * w + lay.pot_xy[:, 0]  # [M]
     real = lay.pot_mask[:, None]
-    obj, on, to, tk = (jnp.take(a, pot_cell, axis=0) for a in (g.obj, g.on, g.to, g.tk))  # [M, N]
+    obj, on, to, tk = (jnp.take(g.grids[k], pot_cell, axis=0) for k in _Grids.NAMES)  # [M, N]
     has_soup = real & (obj == Obj.SOUP)
     items = on + to
     started = has_soup & (tk >= 0)
@@ -138,10 +168,7 @@ def _interact(i: int, pos, dirs, held, held_soup, g: _Grids, action, params: Env
     dx, dy = _step_delta(dirs[i])
     cell = (pos[i, 1] + dy) * w + (pos[i, 0] + dx)  # [N]
     tile = jnp.take(terrain_flat, cell, mode="clip")
-    o = g.read(g.obj, cell)
-    s_on = g.read(g.on, cell)
-    s_to = g.read(g.to, cell)
-    s_tk = g.read(g.tk, cell)
+    o, s_on, s_to, s_tk = (g.read(name, cell) for name in _Grids.NAMES)
     hd = held[i]
     other_held = held[other]
 
@@ -164,8 +191,7 @@ def _interact(i: int, pos, dirs, held, held_soup, g: _Grids, action, params: Env
     potting = at_pot & holds_ingredient & (~pot_soup | (idle & (items < 3)))
     deliver = act & (tile == Tile.SERVING) & (hd == Obj.SOUP)
 
-    is_counter = (terrain_flat == Tile.COUNTER)[:, None]
-    dishes_on_counters = _any_rows((g.obj == Obj.DISH) & is_counter)
+    dishes_on_counters = g.any_cell(lambda obj: obj == Obj.DISH, terrain_flat == Tile.COUNTER)
     held_dishes = _sum_rows(held == Obj.DISH)
     dish_pickup_useful = ~dishes_on_counters & (held_dishes < n_dish_need0)
     all_full = n_full0 == num_pots
@@ -245,11 +271,7 @@ def _interact(i: int, pos, dirs, held, held_soup, g: _Grids, action, params: Env
     # the per-env values to write, materialised: fused into the [C, N] masked writes they were recomputed per cell
     cell, cell_obj, cell_on, cell_to, cell_tk = _materialize(
         (cell, cell_obj.astype(_I8), cell_on.astype(_I8), cell_to.astype(_I8), cell_tk.astype(_I8)))
-    at_target = jnp.arange(g.obj.shape[0], dtype=jnp.int32)[:, None] == cell[None, :]
-    g.obj = jnp.where(at_target, cell_obj.astype(_I8)[None], g.obj)
-    g.on = jnp.where(at_target, cell_on.astype(_I8)[None], g.on)
-    g.to = jnp.where(at_target, cell_to.astype(_I8)[None], g.to)
-    g.tk = jnp.where(at_target, cell_tk.astype(_I8)[None], g.tk)
+    g.write(cell, obj=cell_obj, on=cell_on, to=cell_to, tk=cell_tk)
     held = held.at[i].set(new_held.astype(jnp.int32))
     held_soup = held_soup.at[i].set(jnp.stack([new_hs_on, new_hs_to]))
     return held, held_soup, sparse, shaped, ev
@@ -283,20 +305,23 @@ def transition(state: State, actions: jax.Array, params: EnvParams) -> tuple[Sta
     collided = same_cell | swap
     new_pos = jnp.where(collided, state.pos, new_pos)
 
-    # environment effects (dynamics._cook), on the grids as the interactions left them (materialised: the four
-    # grids' cooking and reset each read the others, and fused they would recompute both interactions)
-    g.obj, g.on, g.to, g.tk = _materialize((g.obj, g.on, g.to, g.tk))
-    is_soup = g.obj == Obj.SOUP
-    tick = g.tk
-    auto = (params.rules == Rules.R2019) & is_soup & (tick < 0) & (g.on + g.to == 3)
+    # environment effects (dynamics._cook), on the grids as the interactions left them: the two cell writes are
+    # applied here, in the same fused loop as the cooking (the written values are materialised per env)
+    grids = g.written()
+    is_soup = grids["obj"] == Obj.SOUP
+    tick = grids["tk"]
+    auto = (params.rules == Rules.R2019) & is_soup & (tick < 0) & (grids["on"] + grids["to"] == 3)
     tick = jnp.where(auto, jnp.zeros_like(tick), tick)
     cooking = is_soup & (tick >= 0) & (tick < params.cook_time)
-    g.tk = jnp.where(cooking, tick + jnp.ones_like(tick), tick)
+    grids["tk"] = jnp.where(cooking, tick + jnp.ones_like(tick), tick)
+    h, w_, n = g.shape
+    shaped_grids = {field: grids[name].reshape(h, w_, n) for field, name in
+                    (("obj", "obj"), ("soup_onions", "on"), ("soup_tomatoes", "to"), ("soup_tick", "tk"))}
 
     events = jnp.stack([ev0, ev1])  # [2, E, N]
     sparse = jnp.stack([sp0, sp1]).astype(jnp.float32)
     state = state.replace(
-        pos=new_pos, dir=new_dir.astype(jnp.int32), held=held, held_soup=held_soup, **g.state_fields(),
+        pos=new_pos, dir=new_dir.astype(jnp.int32), held=held, held_soup=held_soup, **shaped_grids,
         time=state.time + 1,
         event_counts=state.event_counts + events.astype(jnp.int32),
         sparse_return=state.sparse_return + (sparse[0] + sparse[1]),
