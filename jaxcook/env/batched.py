@@ -62,10 +62,11 @@ def _materialize(tree):
     XLA fuses cheap producers into every consumer: without this the observation's channel groups each
     recompute the whole step (every grid write, the cooking, the reset) per element they write, which made
     step + observation 1.9x slower than the two apart. ``optimization_barrier`` does not stop fusion on CPU; a
-    conditional does (both branches give the same values; the predicate is always true for a valid state).
+    conditional does. Its two branches compute the same values (identity, and ``x + 0`` so that XLA does not
+    merge them), so the predicate does not matter; it only has to be a traced value XLA cannot fold.
     """
     leaves = jax.tree.leaves(tree)
-    pred = leaves[0].reshape(-1)[0] >= 0  # any traced value XLA cannot fold: both branches agree anyway
+    pred = leaves[0].reshape(-1)[0] >= 0
     return jax.lax.cond(pred, lambda t: t, lambda t: jax.tree.map(lambda x: x + jnp.zeros((), x.dtype), t), tree)
 
 
