@@ -29,11 +29,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxcook.env.dynamics import reset_state
+from jaxcook.env.dynamics import interaction, reset_state
 from jaxcook.env.env import AutoResetInfo
 from jaxcook.env.layouts import Tile
 from jaxcook.env.observations import LOSSLESS26_CHANNELS
-from jaxcook.env.types import GRID_DTYPE, NUM_ACTIONS, Action, EnvParams, Event, Obj, Rules, State, StepInfo
+from jaxcook.env.types import GRID_DTYPE, NUM_ACTIONS, Action, EnvParams, Obj, Rules, State, StepInfo
 
 _I8 = GRID_DTYPE
 
@@ -162,120 +162,25 @@ def _pot_summary(g: _Grids, params: EnvParams):
 
 
 def _interact(i: int, pos, dirs, held, held_soup, g: _Grids, action, params: EnvParams, terrain_flat, pots0):
-    """Player ``i``'s INTERACT on the batch as it stands (mirrors ``dynamics._interact`` line by line)."""
-    n_full0, n_dish_need0, num_pots = pots0
+    """Player ``i``'s INTERACT on the batch as it stands: the rules of ``dynamics.interaction`` on ``[N]``
+    arrays; the faced cell's new contents are recorded as a write on ``g``."""
     w = params.layout.terrain.shape[1]
-    other = 1 - i
     dx, dy = _step_delta(dirs[i])
     cell = (pos[i, 1] + dy) * w + (pos[i, 0] + dx)  # [N]
-    tile = jnp.take(terrain_flat, cell, mode="clip")
     o, s_on, s_to, s_tk = (g.read(name, cell) for name in _Grids.NAMES)
-    hd = held[i]
-    other_held = held[other]
-
-    act = action == Action.INTERACT
-    empty_hands = hd == Obj.NONE
-    at_counter = act & (tile == Tile.COUNTER)
-    at_pot = act & (tile == Tile.POT)
-    drop = at_counter & ~empty_hands & (o == Obj.NONE)
-    pick = at_counter & empty_hands & (o != Obj.NONE)
-    onion_disp = act & (tile == Tile.ONION_DISPENSER) & empty_hands
-    tomato_disp = act & (tile == Tile.TOMATO_DISPENSER) & empty_hands
-    dish_disp = act & (tile == Tile.DISH_DISPENSER) & empty_hands
-    pot_soup = o == Obj.SOUP
-    idle = s_tk < 0
-    items = s_on + s_to
-    ready = pot_soup & ~idle & (s_tk >= params.cook_time)
-    start_cook = at_pot & empty_hands & (params.rules == Rules.INTERACT) & pot_soup & idle & (items > 0)
-    soup_take = at_pot & (hd == Obj.DISH) & ready
-    holds_ingredient = (hd == Obj.ONION) | (hd == Obj.TOMATO)
-    potting = at_pot & holds_ingredient & (~pot_soup | (idle & (items < 3)))
-    deliver = act & (tile == Tile.SERVING) & (hd == Obj.SOUP)
-
-    dishes_on_counters = g.any_cell(lambda obj: obj == Obj.DISH, terrain_flat == Tile.COUNTER)
-    held_dishes = _sum_rows(held == Obj.DISH)
-    dish_pickup_useful = ~dishes_on_counters & (held_dishes < n_dish_need0)
-    all_full = n_full0 == num_pots
-    ingredient_pickup_useful = ~(all_full & (other_held != Obj.DISH))
-    ingredient_drop_useful = all_full & (other_held != Obj.DISH)
-    dish_drop_useful = (n_full0 == 0) & (other_held != Obj.ONION)
-
-    add_onion = potting & (hd == Obj.ONION)
-    add_tomato = potting & (hd == Obj.TOMATO)
-    old_on = jnp.where(pot_soup, s_on, 0)
-    old_to = jnp.where(pot_soup, s_to, 0)
-    new_on = old_on + add_onion
-    new_to = old_to + add_tomato
-    old_val = jnp.where(old_to == 0, params.soup_value, 0.0)
-    new_val = jnp.where(new_to == 0, params.soup_value, 0.0)
-    optimal = old_val == new_val
-    viable = new_val > 0
-    catastrophic = (old_val > 0) & (new_val == 0)
-    useless = old_val == 0
-
-    pick_onion = pick & (o == Obj.ONION)
-    pick_tomato = pick & (o == Obj.TOMATO)
-    pick_dish = pick & (o == Obj.DISH)
-    updates = {
-        Event.ONION_PICKUP: pick_onion | onion_disp,
-        Event.USEFUL_ONION_PICKUP: (pick_onion | onion_disp) & ingredient_pickup_useful,
-        Event.TOMATO_PICKUP: pick_tomato,
-        Event.USEFUL_TOMATO_PICKUP: pick_tomato & ingredient_pickup_useful,
-        Event.DISH_PICKUP: pick_dish | dish_disp,
-        Event.USEFUL_DISH_PICKUP: (pick_dish | dish_disp) & dish_pickup_useful,
-        Event.SOUP_PICKUP: (pick & (o == Obj.SOUP)) | soup_take,
-        Event.ONION_DROP: drop & (hd == Obj.ONION),
-        Event.USEFUL_ONION_DROP: drop & (hd == Obj.ONION) & ingredient_drop_useful,
-        Event.TOMATO_DROP: drop & (hd == Obj.TOMATO),
-        Event.USEFUL_TOMATO_DROP: drop & (hd == Obj.TOMATO) & ingredient_drop_useful,
-        Event.DISH_DROP: drop & (hd == Obj.DISH),
-        Event.USEFUL_DISH_DROP: drop & (hd == Obj.DISH) & dish_drop_useful,
-        Event.SOUP_DROP: drop & (hd == Obj.SOUP),
-        Event.POTTING_ONION: add_onion,
-        Event.POTTING_TOMATO: add_tomato,
-        Event.OPTIMAL_ONION_POTTING: add_onion & optimal,
-        Event.OPTIMAL_TOMATO_POTTING: add_tomato & optimal,
-        Event.VIABLE_ONION_POTTING: add_onion & viable,
-        Event.VIABLE_TOMATO_POTTING: add_tomato & viable,
-        Event.CATASTROPHIC_ONION_POTTING: add_onion & catastrophic,
-        Event.CATASTROPHIC_TOMATO_POTTING: add_tomato & catastrophic,
-        Event.USELESS_ONION_POTTING: add_onion & useless,
-        Event.USELESS_TOMATO_POTTING: add_tomato & useless,
-        Event.SOUP_DELIVERY: deliver,
-    }
-    ev = jnp.stack([updates[event] for event in Event])  # [E, N]
-
-    shaped = (
-        jnp.where(potting, params.onion_in_pot_reward, 0.0)
-        + jnp.where(dish_disp & dish_pickup_useful, params.dish_pickup_reward, 0.0)
-        + jnp.where(soup_take, params.soup_pickup_reward, 0.0)
-    )
-    hs_on, hs_to = held_soup[i, 0], held_soup[i, 1]
-    sparse = jnp.where(deliver & (hs_on == 3) & (hs_to == 0), params.soup_value, 0.0)
-
-    new_held = jnp.select(
-        [drop | potting | deliver, pick, onion_disp, tomato_disp, dish_disp, soup_take],
-        [Obj.NONE, o.astype(jnp.int32), Obj.ONION, Obj.TOMATO, Obj.DISH, Obj.SOUP],
-        hd,
-    )
-    takes_soup = (pick & (o == Obj.SOUP)) | soup_take
-    keep = ~(drop | deliver)
-    new_hs_on = jnp.where(takes_soup, s_on.astype(jnp.int32), jnp.where(keep, hs_on, 0))
-    new_hs_to = jnp.where(takes_soup, s_to.astype(jnp.int32), jnp.where(keep, hs_to, 0))
-
-    cell_obj = jnp.select([drop, pick | soup_take, potting], [hd, Obj.NONE, Obj.SOUP], o)
-    cell_on = jnp.select([drop, pick | soup_take, potting], [hs_on * (hd == Obj.SOUP), 0, new_on], s_on)
-    cell_to = jnp.select([drop, pick | soup_take, potting], [hs_to * (hd == Obj.SOUP), 0, new_to], s_to)
-    cell_tk = jnp.select(
-        [drop & (hd == Obj.SOUP), drop | pick | soup_take, start_cook], [params.cook_time, -1, 0], s_tk
+    out = interaction(
+        action, jnp.take(terrain_flat, cell, mode="clip"), o, s_on, s_to, s_tk, held[i], held_soup[i, 0],
+        held_soup[i, 1], held[1 - i],
+        dishes_on_counters=g.any_cell(lambda obj: obj == Obj.DISH, terrain_flat == Tile.COUNTER),
+        held_dishes=_sum_rows(held == Obj.DISH), pots0=pots0, params=params,
     )
     # the per-env values to write, materialised: fused into the [C, N] masked writes they were recomputed per cell
     cell, cell_obj, cell_on, cell_to, cell_tk = _materialize(
-        (cell, cell_obj.astype(_I8), cell_on.astype(_I8), cell_to.astype(_I8), cell_tk.astype(_I8)))
+        (cell, out.cell_obj, out.cell_onions, out.cell_tomatoes, out.cell_tick))
     g.write(cell, obj=cell_obj, on=cell_on, to=cell_to, tk=cell_tk)
-    held = held.at[i].set(new_held.astype(jnp.int32))
-    held_soup = held_soup.at[i].set(jnp.stack([new_hs_on, new_hs_to]))
-    return held, held_soup, sparse, shaped, ev
+    held = held.at[i].set(out.held)
+    held_soup = held_soup.at[i].set(jnp.stack([out.held_soup_onions, out.held_soup_tomatoes]))
+    return held, held_soup, out.sparse, out.shaped, out.events
 
 
 def transition(state: State, actions: jax.Array, params: EnvParams) -> tuple[State, StepInfo]:

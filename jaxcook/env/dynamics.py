@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+from flax import struct
 
 from jaxcook.env.layouts import DIRECTIONS, Tile
 from jaxcook.env.types import GRID_DTYPE, NUM_ACTIONS, NUM_EVENTS, Action, EnvParams, Event, Obj, Rules, State, StepInfo
@@ -82,25 +83,35 @@ def _pot_summary(state: State, params: EnvParams) -> tuple[jax.Array, jax.Array,
     return n_full, n_dish_need, jnp.sum(is_pot)
 
 
-def _interact(state: State, i: int, action: jax.Array, params: EnvParams, pots0):
-    """Resolve player ``i``'s INTERACT (if any) on the state as it stands; returns (state, sparse, shaped, events)."""
+@struct.dataclass
+class Interaction:
+    """What one player's INTERACT does, given what it faces (elementwise: scalars for one env, ``[N]`` arrays for
+    a batch-minor batch). ``cell_*``: the faced cell's new contents; ``events``: ``[NUM_EVENTS, ...]``."""
+
+    events: jax.Array
+    sparse: jax.Array
+    shaped: jax.Array
+    held: jax.Array
+    held_soup_onions: jax.Array
+    held_soup_tomatoes: jax.Array
+    cell_obj: jax.Array
+    cell_onions: jax.Array
+    cell_tomatoes: jax.Array
+    cell_tick: jax.Array
+
+
+def interaction(action, tile, o, s_on, s_to, s_tk, held, hs_on, hs_to, other_held, dishes_on_counters,
+                held_dishes, pots0, params: EnvParams) -> Interaction:
+    """The interaction rules, in one place for both engines (:func:`transition` and the batch-minor
+    ``jaxcook.env.batched``).
+
+    ``tile``: the faced tile; ``o, s_on, s_to, s_tk``: the object there and its soup (onions, tomatoes, tick)
+    as the state stands (after the other player's interaction when this is player 1); ``held``, ``hs_on``,
+    ``hs_to``: this player's hands; ``other_held``: the other player's held object; ``dishes_on_counters``,
+    ``held_dishes``: for the reference's "useful dish pickup" test, on the state as it stands; ``pots0``: the
+    pot summary at the start of the step (:func:`_pot_summary`).
+    """
     n_full0, n_dish_need0, num_pots = pots0
-    terrain = params.layout.terrain
-    h, w = terrain.shape
-    other = 1 - i
-
-    px, py = state.pos[i, 0], state.pos[i, 1]
-    d = state.dir[i]
-    tx = px + _DIRS[d, 0]
-    ty = py + _DIRS[d, 1]
-    tile = terrain[ty, tx]
-    o = state.obj[ty, tx]
-    s_on = state.soup_onions[ty, tx]
-    s_to = state.soup_tomatoes[ty, tx]
-    s_tk = state.soup_tick[ty, tx]
-    held = state.held[i]
-    other_held = state.held[other]
-
     act = action == Action.INTERACT
     empty_hands = held == Obj.NONE
     at_counter = act & (tile == Tile.COUNTER)
@@ -121,8 +132,6 @@ def _interact(state: State, i: int, action: jax.Array, params: EnvParams, pots0)
     deliver = act & (tile == Tile.SERVING) & (held == Obj.SOUP)
 
     # "useful" tests of the reference's event log (two-player versions), on the state as it stands
-    dishes_on_counters = jnp.any((state.obj == Obj.DISH) & (terrain == Tile.COUNTER))
-    held_dishes = jnp.sum(state.held == Obj.DISH)
     dish_pickup_useful = ~dishes_on_counters & (held_dishes < n_dish_need0)
     all_full = n_full0 == num_pots
     ingredient_pickup_useful = ~(all_full & (other_held != Obj.DISH))
@@ -172,47 +181,64 @@ def _interact(state: State, i: int, action: jax.Array, params: EnvParams, pots0)
         Event.USELESS_TOMATO_POTTING: add_tomato & useless,
         Event.SOUP_DELIVERY: deliver,
     }
-    ev = jnp.stack([updates[event] for event in Event])  # reference order; one stack, not 25 scatters
+    events = jnp.stack([updates[event] for event in Event])  # reference order; one stack, not 25 scatters
 
     shaped = (
         jnp.where(potting, params.onion_in_pot_reward, 0.0)
         + jnp.where(dish_disp & dish_pickup_useful, params.dish_pickup_reward, 0.0)
         + jnp.where(soup_take, params.soup_pickup_reward, 0.0)
     )
-    hs_on, hs_to = state.held_soup[i, 0], state.held_soup[i, 1]
     delivered_order = (hs_on == 3) & (hs_to == 0)
     sparse = jnp.where(deliver & delivered_order, params.soup_value, 0.0)
 
     # --- the player's hands
     new_held = jnp.select(
         [drop | potting | deliver, pick, onion_disp, tomato_disp, dish_disp, soup_take],
-        [Obj.NONE, o, Obj.ONION, Obj.TOMATO, Obj.DISH, Obj.SOUP],
+        [Obj.NONE, o.astype(jnp.int32), Obj.ONION, Obj.TOMATO, Obj.DISH, Obj.SOUP],
         held,
     )
     takes_soup = (pick & o_is(Obj.SOUP)) | soup_take
-    new_held_soup = jnp.where(
-        takes_soup,
-        jnp.stack([s_on, s_to]),
-        jnp.where(drop | deliver, jnp.zeros((2,), jnp.int32), state.held_soup[i]),
-    )
+    keep = ~(drop | deliver)
+    new_hs_on = jnp.where(takes_soup, s_on.astype(jnp.int32), jnp.where(keep, hs_on, 0))
+    new_hs_to = jnp.where(takes_soup, s_to.astype(jnp.int32), jnp.where(keep, hs_to, 0))
 
-    # --- the target cell
+    # --- the faced cell
     cell_obj = jnp.select([drop, pick | soup_take, potting], [held, Obj.NONE, Obj.SOUP], o)
     cell_on = jnp.select([drop, pick | soup_take, potting], [hs_on * (held == Obj.SOUP), 0, new_on], s_on)
     cell_to = jnp.select([drop, pick | soup_take, potting], [hs_to * (held == Obj.SOUP), 0, new_to], s_to)
     cell_tk = jnp.select(
         [drop & (held == Obj.SOUP), drop | pick | soup_take, start_cook], [params.cook_time, -1, 0], s_tk
     )
+    return Interaction(events=events, sparse=sparse, shaped=shaped, held=new_held.astype(jnp.int32),
+                       held_soup_onions=new_hs_on, held_soup_tomatoes=new_hs_to,
+                       cell_obj=cell_obj.astype(GRID_DTYPE), cell_onions=cell_on.astype(GRID_DTYPE),
+                       cell_tomatoes=cell_to.astype(GRID_DTYPE), cell_tick=cell_tk.astype(GRID_DTYPE))
+
+
+def _interact(state: State, i: int, action: jax.Array, params: EnvParams, pots0):
+    """Resolve player ``i``'s INTERACT (if any) on the state as it stands; returns (state, sparse, shaped, events)."""
+    terrain = params.layout.terrain
+    h, w = terrain.shape
+    px, py = state.pos[i, 0], state.pos[i, 1]
+    d = state.dir[i]
+    tx = px + _DIRS[d, 0]
+    ty = py + _DIRS[d, 1]
+    out = interaction(
+        action, terrain[ty, tx], state.obj[ty, tx], state.soup_onions[ty, tx], state.soup_tomatoes[ty, tx],
+        state.soup_tick[ty, tx], state.held[i], state.held_soup[i, 0], state.held_soup[i, 1], state.held[1 - i],
+        dishes_on_counters=jnp.any((state.obj == Obj.DISH) & (terrain == Tile.COUNTER)),
+        held_dishes=jnp.sum(state.held == Obj.DISH), pots0=pots0, params=params,
+    )
     at_target = (jnp.arange(h)[:, None] == ty) & (jnp.arange(w)[None, :] == tx)
     state = state.replace(
-        held=state.held.at[i].set(new_held),
-        held_soup=state.held_soup.at[i].set(new_held_soup),
-        obj=jnp.where(at_target, cell_obj.astype(GRID_DTYPE), state.obj),
-        soup_onions=jnp.where(at_target, cell_on.astype(GRID_DTYPE), state.soup_onions),
-        soup_tomatoes=jnp.where(at_target, cell_to.astype(GRID_DTYPE), state.soup_tomatoes),
-        soup_tick=jnp.where(at_target, cell_tk.astype(GRID_DTYPE), state.soup_tick),
+        held=state.held.at[i].set(out.held),
+        held_soup=state.held_soup.at[i].set(jnp.stack([out.held_soup_onions, out.held_soup_tomatoes])),
+        obj=jnp.where(at_target, out.cell_obj, state.obj),
+        soup_onions=jnp.where(at_target, out.cell_onions, state.soup_onions),
+        soup_tomatoes=jnp.where(at_target, out.cell_tomatoes, state.soup_tomatoes),
+        soup_tick=jnp.where(at_target, out.cell_tick, state.soup_tick),
     )
-    return state, sparse, shaped, ev
+    return state, out.sparse, out.shaped, out.events
 
 
 def _move(state: State, actions: jax.Array, params: EnvParams) -> tuple[State, jax.Array]:
