@@ -3,7 +3,8 @@
 The per-env engine is itself checked against the reference engine and the human data (test_reference_parity,
 test_human_replay); here the contract is ``batched(x) == moveaxis(vmap(per_env)(x), 0, -1)`` bit for bit, on
 all 91,102 recorded human transitions (rich in pickups, potting, soups and deliveries), on scripted
-rollouts that cook and deliver, and on random rollouts with auto-reset, for both rule sets.
+rollouts that cook and deliver, and on random rollouts with auto-reset (the five layouts and a small one with
+tomatoes), for both rule sets.
 """
 
 import functools
@@ -18,6 +19,7 @@ from jaxcook.env import Overcooked, batched, make_batched_params, make_params, o
 from jaxcook.env.batched import BatchedOvercooked, to_batch_major, to_batch_minor
 from jaxcook.env.interop import state_from_arrays
 from jaxcook.env.layouts import build_layout, stack_layouts
+from jaxcook.env.types import NUM_EVENTS, Event
 
 LAYOUTS = ("cramped_room", "asymmetric_advantages", "coordination_ring", "forced_coordination", "counter_circuit")
 
@@ -65,25 +67,29 @@ def _scan(state, bstate, keys, params, policy):
     env, benv = Overcooked(), BatchedOvercooked()
 
     def body(carry, k):
-        state, bstate, delivered = carry
+        state, bstate, counts = carry
         actions = policy(k, state, params)  # [n, 2], from the per-env state
         out = jax.vmap(env.step, in_axes=(None, 0, 0, None))(k, state, actions, params)
         bout = benv.step(k, bstate, actions.T, params)
         same = jax.tree.map(lambda e, g: jnp.all(e == g), to_batch_minor(out), bout)
-        delivered = delivered + jnp.sum(out[4].events[:, :, 15])
-        return (out[1], bout[1], delivered), jnp.all(jnp.stack(jax.tree.leaves(same)))
+        counts = counts + jnp.sum(out[4].events, axis=(0, 1))
+        return (out[1], bout[1], counts), jnp.all(jnp.stack(jax.tree.leaves(same)))
 
-    return jax.lax.scan(body, (state, bstate, jnp.int32(0)), keys)
+    return jax.lax.scan(body, (state, bstate, jnp.zeros((NUM_EVENTS,), jnp.int32)), keys)
 
 
-_PADDED = stack_layouts([build_layout(name) for name in LAYOUTS])  # one shape: one compile serves all five
+# a small layout with a tomato dispenser: the classic five have none, so only this one exercises tomato pickups,
+# drops and potting, mixed soups and their "catastrophic"/"useless" potting events
+TOMATO_LAYOUT = "XXPXPX\nO1   T\nX   2X\nXDXXSX"
+ROLLOUT_LAYOUTS = (*LAYOUTS, TOMATO_LAYOUT)
+_PADDED = stack_layouts([build_layout(name) for name in ROLLOUT_LAYOUTS])  # one shape: one compile serves all
 
 
 def _rollouts(layout, rules, n, steps, policy, seed=0, padded=True):
     """Run both engines side by side (auto-reset, observations) and compare every output at every step.
 
     ``padded``: the layout padded to the largest of the five (PAD cells), so all layouts share one compile."""
-    lay = jax.tree.map(lambda x: x[LAYOUTS.index(layout)], _PADDED) if padded else build_layout(layout)
+    lay = jax.tree.map(lambda x: x[ROLLOUT_LAYOUTS.index(layout)], _PADDED) if padded else build_layout(layout)
     params = make_params(lay, rules)
     env, benv = Overcooked(), BatchedOvercooked()
     key = jax.random.PRNGKey(seed)
@@ -93,10 +99,23 @@ def _rollouts(layout, rules, n, steps, policy, seed=0, padded=True):
     _assert_tree_equal(to_batch_minor(obs), bobs, "reset obs ")
     bstate = bstate.replace(time=state.time)
 
-    (state, bstate, delivered), same = _scan(state, bstate, jax.random.split(key, steps), params, policy)
+    (state, bstate, counts), same = _scan(state, bstate, jax.random.split(key, steps), params, policy)
     assert bool(jnp.all(same)), f"{layout}/{rules}: first differing step {int(jnp.argmin(same))}"
     _assert_tree_equal(to_batch_minor(state), bstate, "final state ")
-    return int(delivered)
+    _assert_tree_equal(*_final_observations(jax.random.PRNGKey(seed + 1), state, bstate, params),
+                       "final observation ")
+    return np.asarray(counts)
+
+
+@jax.jit
+def _final_observations(key, state, bstate, params):
+    """One more step of both engines: the pre-reset observations (``final_observation``) of each."""
+    env, benv = Overcooked(), BatchedOvercooked()
+    actions = _random_policy(key, state, params)
+    info = jax.vmap(env.step, in_axes=(None, 0, 0, None))(key, state, actions, params)[4]
+    binfo = benv.step(key, bstate, actions.T, params)[4]
+    return (to_batch_minor(jax.vmap(env.final_observation, in_axes=(0, None))(info, params)),
+            benv.final_observation(binfo, params))  # per-event totals over the run
 
 
 def _random_policy(k, state, params):
@@ -110,15 +129,19 @@ def _scripted_policy(k, state, params):
     return jax.vmap(scripted_joint_action, in_axes=(0, 0, None))(keys, state, params)
 
 
-@pytest.mark.parametrize("layout", LAYOUTS)
+@pytest.mark.parametrize("layout", ROLLOUT_LAYOUTS, ids=[*LAYOUTS, "tomatoes"])
 def test_random_rollouts_with_auto_reset_match(layout):
     for rules in ("2019", "interact"):
-        _rollouts(layout, rules, n=64, steps=120, policy=_random_policy)
+        counts = _rollouts(layout, rules, n=64, steps=120, policy=_random_policy)
+        if layout == TOMATO_LAYOUT:  # the comparison covered the tomato paths
+            assert counts[Event.POTTING_TOMATO] > 0 and counts[Event.TOMATO_PICKUP] > 0
+            assert counts[Event.CATASTROPHIC_TOMATO_POTTING] > 0
+            assert counts[Event.USELESS_ONION_POTTING] + counts[Event.USELESS_TOMATO_POTTING] > 0
 
 
 def test_scripted_rollouts_that_deliver_match():
-    delivered = _rollouts("cramped_room", "2019", n=16, steps=300, policy=_scripted_policy, padded=False)
-    assert delivered > 0  # the comparison covered cooking, plating and deliveries
+    counts = _rollouts("cramped_room", "2019", n=16, steps=300, policy=_scripted_policy, padded=False)
+    assert counts[Event.SOUP_DELIVERY] > 0  # the comparison covered cooking, plating and deliveries
 
 
 def test_random_start_draws_the_same_cells_as_the_vmapped_engine():

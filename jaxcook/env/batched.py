@@ -8,7 +8,7 @@ same rules with every leaf holding the env axis **last**: ``obj`` is ``[H, W, N]
 the observation ``[2, W, H, 26, N]``, so each op is one vectorised loop over the envs.
 
 The contract (``tests/test_batched.py``: all 91,102 human-data transitions, random rollouts with auto-reset on
-all five layouts under both rule sets, scripted rollouts that cook and deliver): every output leaf equals
+the five layouts and a small one with tomatoes under both rule sets, scripted rollouts that cook and deliver): every output leaf equals
 ``jnp.moveaxis(vmapped_leaf, 0, -1)`` of the per-env engine (:mod:`jaxcook.env.dynamics`,
 :mod:`jaxcook.env.observations`), bit for bit. Use :func:`to_batch_minor` / :func:`to_batch_major` to move
 states between the two. One layout per batch (it may be padded); mixed-layout batches (stacked params) stay
@@ -379,3 +379,7 @@ class BatchedOvercooked:
         info = AutoResetInfo(**{f.name: getattr(info, f.name) for f in dataclasses.fields(StepInfo)},
                              final_state=next_state)
         return obs, out_state, reward, done, info
+
+    def final_observation(self, info: AutoResetInfo, params: EnvParams) -> jax.Array:
+        """Observation of the pre-reset states of a step (compute it only where you need it)."""
+        return self.observe(info.final_state, params)
