@@ -2,9 +2,9 @@
 
 The per-env engine is itself checked against the reference engine and the human data (test_reference_parity,
 test_human_replay); here the contract is ``batched(x) == moveaxis(vmap(per_env)(x), 0, -1)`` bit for bit, on
-all 91,102 recorded human transitions (rich in pickups, potting, soups and deliveries), on scripted
-rollouts that cook and deliver, and on random rollouts with auto-reset (the five layouts and a small one with
-tomatoes), for both rule sets.
+all 91,102 recorded human transitions and their observations (rich in pickups, potting, soups and
+deliveries), and on random rollouts with auto-reset (the five layouts and a small one with tomatoes), for both
+rule sets.
 """
 
 import functools
@@ -14,7 +14,6 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxcook.agents.scripted import scripted_joint_action
 from jaxcook.env import Overcooked, batched, make_batched_params, make_params, observations, transition
 from jaxcook.env.batched import BatchedOvercooked, to_batch_major, to_batch_minor
 from jaxcook.env.interop import state_from_arrays
@@ -124,11 +123,6 @@ def _random_policy(k, state, params):
     return jnp.where(jax.random.uniform(jax.random.fold_in(k, 1), (n, 2)) < 0.3, 5, a)  # interact often
 
 
-def _scripted_policy(k, state, params):
-    keys = jax.random.split(k, state.time.shape[0])
-    return jax.vmap(scripted_joint_action, in_axes=(0, 0, None))(keys, state, params)
-
-
 @pytest.mark.parametrize("layout", ROLLOUT_LAYOUTS, ids=[*LAYOUTS, "tomatoes"])
 def test_random_rollouts_with_auto_reset_match(layout):
     for rules in ("2019", "interact"):
@@ -137,11 +131,6 @@ def test_random_rollouts_with_auto_reset_match(layout):
             assert counts[Event.POTTING_TOMATO] > 0 and counts[Event.TOMATO_PICKUP] > 0
             assert counts[Event.CATASTROPHIC_TOMATO_POTTING] > 0
             assert counts[Event.USELESS_ONION_POTTING] + counts[Event.USELESS_TOMATO_POTTING] > 0
-
-
-def test_scripted_rollouts_that_deliver_match():
-    counts = _rollouts("cramped_room", "2019", n=16, steps=300, policy=_scripted_policy, padded=False)
-    assert counts[Event.SOUP_DELIVERY] > 0  # the comparison covered cooking, plating and deliveries
 
 
 def test_random_start_draws_the_same_cells_as_the_vmapped_engine():

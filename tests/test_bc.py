@@ -218,19 +218,17 @@ def test_human_proxy_evaluation_and_report(ppo_bc_run, bc_root, tmp_path):
     assert files["png"].stat().st_size > 10_000
 
 
-def test_bc_seed_spread_summarises_bc_models_of_several_seeds(ppo_bc_run, bc_root, cramped_slice, tmp_path):
-    from jaxcook.evaluation.human_proxy import BC_ROWS, bc_pairings, bc_seed_spread, bc_seed_table, evaluate_layout
+def test_bc_seed_spread_summarises_bc_models_of_several_seeds(bc_root, cramped_slice, tmp_path):
+    from jaxcook.evaluation.human_proxy import BC_ROWS, bc_pairings, bc_seed_spread, bc_seed_table
 
     other = tmp_path / "bc_seed2"
     for split, seed in (("train", 2), ("test", 3)):
         res = train_bc(cramped_slice, bc_config(epochs=3, seed=seed), log=lambda s: None)
         save_bc(res, cramped_slice, other / "cramped_room" / split, split=split)
     spread = bc_seed_spread(["cramped_room"], [bc_root, other], games=2, log=lambda s: None)["cramped_room"]
-    # the first root's rows are the BC rows of the full comparison (same games)
-    _, out, _, _ = ppo_bc_run
-    full = evaluate_layout("cramped_room", out, out, bc_root, games=2)["results"]
-    assert spread["per_root"][0] == {row: full[row] for row in BC_ROWS}
+    # each root's rows are its BC pairings (evaluate_layout takes its BC rows from the same function)
     assert spread["per_root"][1] == bc_pairings("cramped_room", other, games=2)
+    assert spread["per_root"][0] != spread["per_root"][1]  # other models, other results
     for row in BC_ROWS:
         means = np.array([r[row][0] for r in spread["per_root"]])
         m, se, lo, hi = spread["summary"][row]

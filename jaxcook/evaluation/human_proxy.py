@@ -55,6 +55,10 @@ def _game_stat(returns: np.ndarray) -> tuple[float, float]:
     return float(r.mean()), float(r.std(ddof=1) / np.sqrt(r.size))
 
 
+# one compiled game loop per (policy pair, games): every BC model of a network shape shares it
+_play_both_seats = jax.jit(play_both_seats, static_argnames=("policy_a", "policy_b", "num_games", "horizon"))
+
+
 def _load_bc_pair(layout: str, bc_root: str | Path, stuck_time: int):
     """(BC_train policy, params, H_proxy policy, params) of one layout under ``bc_root``."""
     net_bc, bc_train, meta_tr = load_bc(bc_model_dir(bc_root, layout, "train") / "model.ckpt", layout=layout)
@@ -69,8 +73,7 @@ def bc_pairings(layout: str, bc_root: str | Path, games: int = 100, seed: int = 
     bc_pol, bc_train, h_pol, h_proxy = _load_bc_pair(layout, bc_root, stuck_time)
     env_params = make_params(layout, "2019")
     keys = jax.random.split(jax.random.PRNGKey(seed), 8)
-    play = lambda pa, a, pb, b, k: np.asarray(jax.jit(  # noqa: E731
-        lambda k: play_both_seats(env_params, pa, a, pb, b, k, games))(k))
+    play = lambda pa, a, pb, b, k: np.asarray(_play_both_seats(env_params, pa, a, pb, b, k, games))  # noqa: E731
     bc_h = play(bc_pol, bc_train, h_pol, h_proxy, keys[3])
     return {"BC+H_proxy idx0": _game_stat(bc_h[0]), "BC+H_proxy idx1": _game_stat(bc_h[1]),
             "BC_train+BC_train": _game_stat(play(bc_pol, bc_train, bc_pol, bc_train, keys[4])),
