@@ -8,8 +8,8 @@ same rules with every leaf holding the env axis **last**: ``obj`` is ``[H, W, N]
 the observation ``[2, W, H, 26, N]``, so each op is one vectorised loop over the envs.
 
 The contract (``tests/test_batched.py``: all 91,102 human-data transitions and their observations, random
-rollouts with auto-reset on the five layouts and a small one with tomatoes under both rule sets): every output leaf equals
-``jnp.moveaxis(vmapped_leaf, 0, -1)`` of the per-env engine (:mod:`jaxcook.env.dynamics`,
+rollouts with auto-reset on the five layouts and a small one with tomatoes under both rule sets): every output
+leaf equals ``jnp.moveaxis(vmapped_leaf, 0, -1)`` of the per-env engine (:mod:`jaxcook.env.dynamics`,
 :mod:`jaxcook.env.observations`), bit for bit. Use :func:`to_batch_minor` / :func:`to_batch_major` to move
 states between the two. One layout per batch (it may be padded); mixed-layout batches (stacked params) stay
 with the vmapped engine. ``step`` takes one key for the whole batch (used only with ``random_start``, split
