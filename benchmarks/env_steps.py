@@ -132,9 +132,6 @@ def bench_batched(layout: str, n: int, t: int, repeats: int):
 def breakdown_batched(layout: str, n: int, t: int, repeats: int) -> dict:
     """Where a batch-minor step's time goes, by ablation in one run: the action draw alone, + the transition
     with auto-reset (as ``step`` runs it), + the observation (= the full step). us per step of the batch."""
-    from jaxcook.env.batched import _materialize, transition
-    from jaxcook.env.dynamics import reset_state
-
     env = BatchedOvercooked(obs="lossless26")
     params = make_params(layout)
     key = jax.random.PRNGKey(0)
@@ -151,11 +148,8 @@ def breakdown_batched(layout: str, n: int, t: int, repeats: int) -> dict:
                     state = state.replace(time=state.time + actions[0])
                 elif stage == "full":
                     obs, state, _, _, _ = env.step(ks, state, actions, params)
-                else:  # the transition with auto-reset, as BatchedOvercooked.step runs it, without observing
-                    state, _ = transition(state, actions, params)
-                    fresh = jax.tree.map(lambda x: x[..., None], reset_state(ks, params, False))
-                    done = state.time >= params.horizon
-                    state = _materialize(jax.tree.map(lambda r, x: jnp.where(done, r, x), fresh, state))
+                else:  # the transition with auto-reset, without observing
+                    state = env.step_state(ks, state, actions, params)[0]
                 return (key, state, obs, cs + state.time[0]), None
 
             (key, state, obs, cs), _ = jax.lax.scan(body, (key, state, obs, jnp.int32(0)), None, length=t)

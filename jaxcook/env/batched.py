@@ -365,6 +365,11 @@ class BatchedOvercooked:
 
     def step(self, key: jax.Array, state: State, actions: jax.Array, params: EnvParams):
         """Every env one step, finished games reset: (obs, state, reward [N], done [N], info)."""
+        state, reward, done, info = self.step_state(key, state, actions, params)
+        return self.observe(state, params), state, reward, done, info
+
+    def step_state(self, key: jax.Array, state: State, actions: jax.Array, params: EnvParams):
+        """:meth:`step` without the observation: (state, reward, done, info)."""
         next_state, info = self.step_env(state, actions, params)
         done = next_state.time >= params.horizon
         n = done.shape[0]
@@ -374,11 +379,10 @@ class BatchedOvercooked:
         else:
             fresh = jax.tree.map(lambda x: x[..., None], reset_state(key, params, False))
         out_state = _materialize(jax.tree.map(lambda r, x: jnp.where(done, r, x), fresh, next_state))
-        obs = self.observe(out_state, params)
         reward = info.sparse_by_player[0] + info.sparse_by_player[1]
         info = AutoResetInfo(**{f.name: getattr(info, f.name) for f in dataclasses.fields(StepInfo)},
                              final_state=next_state)
-        return obs, out_state, reward, done, info
+        return out_state, reward, done, info
 
     def final_observation(self, info: AutoResetInfo, params: EnvParams) -> jax.Array:
         """Observation of the pre-reset states of a step (compute it only where you need it)."""
