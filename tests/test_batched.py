@@ -84,11 +84,10 @@ ROLLOUT_LAYOUTS = (*LAYOUTS, TOMATO_LAYOUT)
 _PADDED = stack_layouts([build_layout(name) for name in ROLLOUT_LAYOUTS])  # one shape: one compile serves all
 
 
-def _rollouts(layout, rules, n, steps, policy, seed=0, padded=True):
-    """Run both engines side by side (auto-reset, observations) and compare every output at every step.
-
-    ``padded``: the layout padded to the largest of the five (PAD cells), so all layouts share one compile."""
-    lay = jax.tree.map(lambda x: x[ROLLOUT_LAYOUTS.index(layout)], _PADDED) if padded else build_layout(layout)
+def _rollouts(layout, rules, n, steps, policy, seed=0):
+    """Run both engines side by side (auto-reset, observations) and compare every output at every step, on the
+    layout padded to the largest (PAD cells), so all layouts share one compile."""
+    lay = jax.tree.map(lambda x: x[ROLLOUT_LAYOUTS.index(layout)], _PADDED)
     params = make_params(lay, rules)
     env, benv = Overcooked(), BatchedOvercooked()
     key = jax.random.PRNGKey(seed)

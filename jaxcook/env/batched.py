@@ -30,7 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxcook.env.dynamics import interaction, reset_state
-from jaxcook.env.env import AutoResetInfo
+from jaxcook.env.env import AutoResetInfo, check_actions
 from jaxcook.env.layouts import Tile
 from jaxcook.env.observations import LOSSLESS26_CHANNELS
 from jaxcook.env.types import GRID_DTYPE, NUM_ACTIONS, Action, EnvParams, Obj, Rules, State, StepInfo
@@ -353,14 +353,7 @@ class BatchedOvercooked:
         if np.shape(actions) != (2, n):
             raise ValueError(f"the batch-minor step takes actions of shape (2, N) = (2, {n}) (player, env); "
                              f"got {np.shape(actions)}")
-        dtype = actions.dtype if isinstance(actions, jax.core.Tracer) else jnp.asarray(actions).dtype
-        if not jnp.issubdtype(dtype, jnp.integer):
-            raise ValueError(f"actions must be integers 0..{NUM_ACTIONS - 1}, got dtype {dtype}")
-        if not isinstance(actions, jax.core.Tracer):
-            a = np.asarray(actions)
-            if a.size and (a.min() < 0 or a.max() >= NUM_ACTIONS):
-                raise ValueError(f"actions must be in 0..{NUM_ACTIONS - 1} (N, S, E, W, STAY, INTERACT); "
-                                 f"got {a[(a < 0) | (a >= NUM_ACTIONS)][:5]}")
+        check_actions(jnp.swapaxes(jnp.asarray(actions), 0, 1))  # dtype and (when concrete) range, as per env
         return transition(state, jnp.asarray(actions), params)
 
     def step(self, key: jax.Array, state: State, actions: jax.Array, params: EnvParams):

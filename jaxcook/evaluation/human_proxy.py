@@ -67,10 +67,12 @@ def _load_bc_pair(layout: str, bc_root: str | Path, stuck_time: int):
             BCPolicy(net_h, obs=meta_h["obs"], stuck_time=stuck_time), h_proxy)
 
 
-def bc_pairings(layout: str, bc_root: str | Path, games: int = 100, seed: int = 0, stuck_time: int = 3) -> dict:
+def bc_pairings(layout: str, bc_root: str | Path, games: int = 100, seed: int = 0, stuck_time: int = 3,
+                pair=None) -> dict:
     """The BC rows of one layout (``BC+H_proxy`` both seatings, ``BC_train+BC_train``, ``H_proxy+H_proxy``):
-    ``{row: (mean, se across games)}``; the same games :func:`evaluate_layout` plays for them."""
-    bc_pol, bc_train, h_pol, h_proxy = _load_bc_pair(layout, bc_root, stuck_time)
+    ``{row: (mean, se across games)}``; the same games :func:`evaluate_layout` plays for them. ``pair``: the
+    already loaded :func:`_load_bc_pair` of ``bc_root``."""
+    bc_pol, bc_train, h_pol, h_proxy = pair if pair is not None else _load_bc_pair(layout, bc_root, stuck_time)
     env_params = make_params(layout, "2019")
     keys = jax.random.split(jax.random.PRNGKey(seed), 8)
     play = lambda pa, a, pb, b, k: np.asarray(_play_both_seats(env_params, pa, a, pb, b, k, games))  # noqa: E731
@@ -113,7 +115,8 @@ def bc_seed_table(spread: dict) -> str:
 def evaluate_layout(layout: str, sp_run: str | Path, ppo_bc_run: str | Path, bc_root: str | Path,
                     games: int = 100, seed: int = 0, stuck_time: int = 3) -> dict:
     """``{pairing: (mean, se)}`` for one layout, plus the per-seed means under ``"seeds"``."""
-    h_pol, h_proxy = _load_bc_pair(layout, bc_root, stuck_time)[2:]
+    pair = _load_bc_pair(layout, bc_root, stuck_time)
+    h_pol, h_proxy = pair[2:]
     env_params = make_params(layout, "2019")
     keys = jax.random.split(jax.random.PRNGKey(seed), 8)
     out, seeds = {}, {}
@@ -132,7 +135,7 @@ def evaluate_layout(layout: str, sp_run: str | Path, ppo_bc_run: str | Path, bc_
             sp = np.asarray(_seed_games(env_params, pol, stacked, None, None, keys[2], games, self_play=True))
             out["SP+SP"] = _seed_stat(sp)
             seeds["SP+SP"] = sp.mean(axis=(1, 2)).tolist()
-    out.update(bc_pairings(layout, bc_root, games, seed, stuck_time))
+    out.update(bc_pairings(layout, bc_root, games, seed, stuck_time, pair=pair))
     return {"results": out, "seeds": seeds, "num_seeds": {"PPO_SP": len(seeds["SP+SP"]),
                                                           "PPO_BC": len(seeds["PPO_BC+H_proxy"])}}
 
