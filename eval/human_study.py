@@ -1,6 +1,7 @@
 """The human study's analysis (seed 000, Tables II-VII) on a per-game table: descriptives per agent, Friedman's
 test, pairwise Wilcoxon signed-rank tests with JZS and Bayesian signed-rank BF10, for score and rating; a
-figure per measure, per-participant tables, and optionally the archetype weights against the AA agent's score.
+figure per measure, per-participant tables, and each participant's archetype weights and play-style cluster
+beside the AA agent's score with them.
 
     python eval/human_study.py --db results/study/study.sqlite --study study.toml --out results/human_study
     python eval/human_study.py games.csv --study study.toml --out results/human_study
@@ -8,17 +9,22 @@ figure per measure, per-participant tables, and optionally the archetype weights
         --archetypes weights.csv --aa-agent AA --out results/human_study
 
 --db: the study server's database (eval/study_server.py; the finished games of participants who completed the
-study, with their answers; --study is required). games.csv (e.g. the admin view's export): one line per study
-game with the columns participant, agent (the researcher's name), position
-(1-based), score, and the rating question's column (with --study: its first per-game Likert question; else
---rating, default "rating"); other columns (answers) are ignored. weights.csv: participant, an optional
-cluster, and one column per archetype weight. See docs/human_study.md.
+study, with their answers; --study is required). With --db, every participant's archetype weights are computed
+from their recorded games (replayed; the AA agent's own alignment of their features over their study games) on
+the archetypes of the study's AA agent (--aa-agent, or --coop COOP_JSON), and with --clusters their play-style
+cluster under a saved style clustering (cluster/styles.py's output); written to profiles.csv.
+
+games.csv (e.g. the admin view's export): one line per study game with the columns participant, agent (the
+researcher's name), position (1-based), score, and the rating question's column (with --study: its first
+per-game Likert question; else --rating, default "rating"); other columns (answers) are ignored.
+weights.csv: participant, an optional cluster, and one column per archetype weight. See docs/human_study.md.
 """
 
 import argparse
 import json
 from pathlib import Path
 
+from jaxcook.archetypes.coop import read_coop
 from jaxcook.io.cli import nonnegative_int, positive_float, positive_int, run_script
 from jaxcook.study.analysis import (
     R_MEDIUM,
@@ -34,6 +40,7 @@ from jaxcook.study.analysis import (
     write_csv,
 )
 from jaxcook.study.config import load_study
+from jaxcook.study.profiles import archetype_weights, participant_play, profile_rows, study_coop, style_clusters
 from jaxcook.study.store import game_rows
 
 
@@ -52,6 +59,31 @@ def _read_weights(path):
             raise AnalysisError(f"{path}: row {i}: weights must be numbers, got {[row[c] for c in cols]}") from None
     clusters = [row["cluster"] for row in rows] if "cluster" in rows[0] else None
     return [row["participant"] for row in rows], weights, clusters
+
+
+def _profiles(a, study, out):
+    """(participants, weights, clusters) from the recorded games, and the profiles.csv written; ``(None,
+    None)`` when there are no archetypes to weigh on (no AA agent in the study and no --coop)."""
+    coop = a.coop or (study_coop(study, a.aa_agent) if a.aa_agent in study.agent_names else None)
+    if coop is None and not a.clusters:
+        return None, None
+    plays = participant_play(a.db, study, completed_only=not a.all_participants)
+    if not plays:
+        raise AnalysisError(f"{a.db}: no finished study games to read the participants' play from")
+    weights = clusters = None
+    if coop is not None:
+        info = read_coop(coop)
+        layouts = sorted({p.layout for p in plays})
+        if info["layout"] and layouts != [info["layout"]]:
+            raise AnalysisError(f"{coop}: the archetypes are of {info['layout']}, the study's games of {layouts}")
+        weights = archetype_weights(plays, info["archetypes"], info["horizon"], info["features"])
+    if a.clusters:
+        clusters = style_clusters(plays, a.clusters)[0]
+    path = write_csv(profile_rows(plays, weights, clusters), out / "profiles.csv")
+    if weights is None:
+        return None, path
+    ids = [str(p.participant) for p in plays]
+    return (ids, weights, None if clusters is None else [str(c) for c in clusters]), path
 
 
 def main(argv=None):
@@ -74,7 +106,12 @@ def main(argv=None):
     p.add_argument("--no-signed-rank", action="store_true", help="skip the Bayesian signed-rank test (MCMC)")
     p.add_argument("--no-plot", action="store_true", help="no figures (they need matplotlib)")
     p.add_argument("--archetypes", default=None, help="CSV: participant, [cluster], archetype weights")
-    p.add_argument("--aa-agent", default="AA", help="the agent whose score --archetypes is set against")
+    p.add_argument("--aa-agent", default="AA", help="the AA agent's name: its score is set against the weights, and "
+                                                     "with --db its coop.json's archetypes weigh the participants")
+    p.add_argument("--coop", default=None, help="with --db: the coop.json whose archetypes weigh the participants "
+                                                "(default: the study's --aa-agent's)")
+    p.add_argument("--clusters", default=None, help="with --db: a style clustering (clusters.json of "
+                                                    "cluster/styles.py, or its folder) for each participant's cluster")
     p.add_argument("--out", default="results/human_study", help="output directory (default: %(default)s)")
     a = p.parse_args(argv)
     if not a.no_plot:
@@ -87,6 +124,10 @@ def main(argv=None):
         raise AnalysisError("give the per-game table (games.csv) or --db DATABASE, one of them")
     if a.db and not a.study:
         raise AnalysisError("--db needs --study (the study file names the agents and questions)")
+    if (a.coop or a.clusters) and not a.db:
+        raise AnalysisError("--coop and --clusters read the recorded games: they need --db")
+    if a.archetypes and (a.coop or a.clusters):
+        raise AnalysisError("--archetypes gives the weights as a table; --coop/--clusters compute them: one of them")
     agents, rating, scales, study = None, a.rating, {}, None
     if a.study:
         study = load_study(a.study, check_sources=False)
@@ -113,8 +154,13 @@ def main(argv=None):
     files = {"tables": out / "tables.txt", "json": out / "analysis.json"}
     files["participants"] = write_csv(participant_rows(table), out / "participants.csv")
     data = res.to_dict()
-    if a.archetypes:
-        link = archetype_link(table, *_read_weights(a.archetypes), agent=a.aa_agent, measure=a.score)
+    weights = _read_weights(a.archetypes) if a.archetypes else None
+    if a.db and not a.archetypes:
+        weights, profiles = _profiles(a, study, out)
+        if profiles is not None:
+            files["profiles"] = profiles
+    if weights is not None:
+        link = archetype_link(table, *weights, agent=a.aa_agent, measure=a.score)
         text += "\n" + format_archetype_link(link) + "\n"
         files["archetypes"] = write_csv(link.rows, out / "archetypes.csv")
         data["archetypes"] = link.to_dict()

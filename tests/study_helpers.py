@@ -219,9 +219,9 @@ class Person:
     def answers(self, rating: int = 4, **extra):
         return self.post("answers", answers={"cooperative": rating, "factors": "it helped", **extra})
 
-    def through(self, ratings=(4, 3, 5, 1)) -> None:
+    def through(self, ratings=(4, 3, 5, 1), keys=None) -> None:
         """The whole study from consent on (the instructions, one practice game, every game and its
-        questionnaire, the final questions)."""
+        questionnaire, the final questions); ``keys`` as :meth:`play`'s, in the study's games."""
         if self.token is None:
             assert self.consent().status_code == 200
         self.ok("next")  # instructions
@@ -229,7 +229,7 @@ class Person:
         self.wait_moved()
         self.ok("next")  # ready
         for rating in ratings:
-            self.play("game")
+            self.play("game", keys=keys)
             assert self.wait_moved()["kind"] == "game_questions"
             assert self.answers(rating).status_code == 200
         if self.state["kind"] == "final_questions":

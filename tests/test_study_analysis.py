@@ -9,13 +9,18 @@ import csv
 import importlib.util
 import json
 import math
+import types
 from pathlib import Path
 
+import jax.numpy as jnp
 import numpy as np
 import pytest
 from scipy import integrate, special, stats
 
+from jaxcook.archetypes.agent import AAAgent, AAParams
+from jaxcook.env.types import NUM_EVENTS, Event
 from jaxcook.io.cli import run_script
+from jaxcook.solvers.simplex import simplex_projector
 from jaxcook.study.analysis import (
     R_MEDIUM,
     AnalysisError,
@@ -40,6 +45,8 @@ from jaxcook.study.analysis import (
     signed_rank_bf10,
     weight_evenness,
 )
+from jaxcook.study.profiles import ParticipantPlay, archetype_weights
+from jaxcook.styles.features import NUM_COUNTERS
 
 REPO = Path(__file__).resolve().parents[1]
 AGENTS = ("AA", "SelfPlay", "Random", "HumanTrained")
@@ -421,6 +428,12 @@ def test_the_command_line(tmp_path, capsys):
                                     "--no-signed-rank", "--out", str(out)])
     err = capsys.readouterr().err.strip().splitlines()
     assert e.value.code == 2 and len(err) == 1 and "row 4, cooperative: 9 is outside the scale 1..5" in err[0]
+    # the participants' weights from recorded games need the database
+    with pytest.raises(SystemExit) as e:
+        run_script(_script().main, [str(games), "--rating", "cooperative", "--coop", "coop.json", "--no-plot",
+                                    "--out", str(out)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert e.value.code == 2 and len(err) == 1 and "need --db" in err[0]
 
 
 def test_pairwise_without_complete_cases():
@@ -429,3 +442,34 @@ def test_pairwise_without_complete_cases():
     (p,) = pairwise(t, "score")
     assert p.n == 0 and math.isnan(p.jzs_bf10) and p.signed_rank is None
     assert math.isnan(friedman(complete_cases(t, "score").matrix).statistic)
+
+
+def test_participant_archetype_weights_are_the_aa_agents_alignment_hand_counted():
+    """Item 4: features summed over a participant's games, scaled to the agent's horizon, projected exactly.
+    200 steps with 2 onions put down, 4 potted, 1 soup plated and delivered -> x 400/200 = (4, 8, 2, 2): the
+    midpoint of archetypes A0 and A1; a second participant lands on A2 exactly."""
+    def play(pid, steps, **events):
+        ev = np.zeros(NUM_EVENTS, np.float32)
+        for name, n in events.items():
+            ev[int(Event[name])] = n
+        return ParticipantPlay(pid, "cramped_room", (1, 2), steps, ev, np.zeros(NUM_COUNTERS, np.float32))
+
+    a = np.array([[8.0, 8, 2, 2], [0, 8, 2, 2], [4, 0, 0, 0]])
+    plays = [play(1, 200, ONION_DROP=1, DISH_DROP=1, POTTING_ONION=4, SOUP_PICKUP=1, SOUP_DELIVERY=1),
+             play(2, 100, TOMATO_DROP=1)]
+    np.testing.assert_array_equal(plays[0].features, [2, 4, 1, 1])
+    w = archetype_weights(plays, a, horizon=400)
+    np.testing.assert_allclose(w, [[0.5, 0.5, 0.0], [0.0, 0.0, 1.0]], atol=1e-5)
+    # the same as the agent's own alignment of a partner (seat 1) at step 200 of a game with those events
+    agent = AAAgent(network=None, obs="featurized62", num_models=3, horizon=400)
+    counts = np.zeros((1, 2, NUM_EVENTS), np.int32)
+    counts[0, 1] = plays[0].events
+    state = types.SimpleNamespace(event_counts=jnp.asarray(counts), time=jnp.asarray([200]))
+    _, w_agent = agent.alignment(AAParams(models=None, projector=simplex_projector(a, np.float32)), state,
+                                 jnp.asarray([0]))
+    np.testing.assert_allclose(w[:1], w_agent, atol=1e-6)
+    np.testing.assert_allclose(archetype_weights(plays[:1], a * 2, horizon=800), w[:1], atol=1e-5)
+    with pytest.raises(ValueError, match="features"):
+        archetype_weights(plays, a, 400, features=("a", "b", "c", "d"))
+    with pytest.raises(ValueError, match="horizon"):
+        archetype_weights(plays, a, 0)

@@ -4,6 +4,7 @@ mid-questionnaire resumes where the person was."""
 
 from __future__ import annotations
 
+import csv
 import json
 import sqlite3
 import sys
@@ -70,6 +71,18 @@ def test_two_simulated_participants_take_the_study_and_the_analysis_reads_the_da
     desc = measures["score"]["descriptives"]
     assert desc["Cook"]["n"] == 2 and desc["Cook"]["mean"] == pytest.approx(
         sum(x["score"] for x in rows if x["agent"] == "Cook") / 2)
+    # each participant's archetype weights from their recorded games (the study's AA agent's archetypes)
+    with open(out / "profiles.csv") as f:
+        profiles = list(csv.DictReader(f))
+    assert [int(r["participant"]) for r in profiles] == [1, 2] and all(int(r["steps"]) == 240 for r in profiles)
+    assert all(float(r["soups_delivered"]) >= 0 for r in profiles)
+    assert sum(float(r["onions_boiled"]) for r in profiles) > 0  # the scripted cook potted onions
+    link = data["archetypes"]
+    assert link["agent"] == "AA" and link["n"] == 2
+    for r, row in zip(profiles, link["rows"]):
+        assert abs(float(r["w0"]) + float(r["w1"]) - 1.0) < 1e-5 and row["w0"] == pytest.approx(float(r["w0"]))
+        assert row["score[AA]"] == next(x["score"] for x in rows if x["participant"] == int(r["participant"])
+                                        and x["agent"] == "AA")
 
 
 def _study(page) -> dict:

@@ -10,12 +10,22 @@ import io
 import json
 import sqlite3
 
+import jax
+import jax.numpy as jnp
+import numpy as np
 import pytest
 from study_helpers import ADMIN, Person, study_client, write_study
 
+from jaxcook.archetypes.coop import read_coop
+from jaxcook.env import transition
+from jaxcook.env.types import Action
 from jaxcook.study.assignment import williams_square
 from jaxcook.study.config import load_study
+from jaxcook.study.profiles import archetype_weights, participant_play, profile_rows, study_coop, style_clusters
 from jaxcook.study.store import game_rows, participant_table
+from jaxcook.styles.features import RAW_FEATURES, C
+from jaxcook.web.codec import decode_states
+from jaxcook.web.export import read_game
 
 pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
 ADMIN_H = {"authorization": f"Bearer {ADMIN}"}
@@ -258,7 +268,7 @@ def test_two_participants_are_paired_for_the_game_with_a_person(tmp_path):
         st = a.ok("game")  # the first to arrive waits in the lobby, connected (its page shows "waiting")
         assert st["with_person"] is True and st["game"] is not None
         done = []
-        threads = [threading.Thread(target=lambda: done.append(a.play("game")))]
+        threads = [threading.Thread(target=lambda: done.append(a.play("game", keys=lambda step: Action.INTERACT)))]
         threads[0].start()
         to_person_game(b)
         assert b.ok("game")["game"]["id"] == st["game"]["id"]  # the second joins that game
@@ -275,7 +285,79 @@ def test_two_participants_are_paired_for_the_game_with_a_person(tmp_path):
             ("human", "human", 1, 2)]
         assert db_rows(db, "SELECT participant, agent, status FROM study_games WHERE game = ? ORDER BY participant",
                        (gid,)) == [(1, "Noise", "over"), (2, "Noise", "over")]
+    # the game counts for both participants, each at their own seat (only the first pressed keys in it)
+    plays = participant_play(db, c.study, completed_only=False)
+    assert [p.participant for p in plays] == [1, 2] and all(gid in p.games for p in plays)
+    for play in plays:
+        assert play.counts[C["button"]] == np.sum(_seat_actions(db, play) != Action.STAY)
+    assert plays[0].counts[C["interact"]] > 0 and plays[1].counts[C["button"]] == 0
 
 
 def _agent_of(c, q) -> str:
     return next(a.name for a in c.study.agents if a.label == q.state["label"])
+
+
+def _seat_actions(db, play) -> np.ndarray:
+    """int [steps]: the participant's recorded actions at their seat over their games (the ticks table)."""
+    out = []
+    for g in play.games:
+        ((p0, p1),) = db_rows(db, "SELECT participant0, participant1 FROM games WHERE id = ?", (g,))
+        col = "action0" if p0 == play.participant else "action1"
+        assert play.participant in (p0, p1)
+        out += [a for (a,) in db_rows(db, f"SELECT {col} FROM ticks WHERE game = ? ORDER BY step", (g,))]
+    return np.asarray(out)
+
+
+def _scan_events(db, game_id: int, seat: int) -> np.ndarray:
+    """The game replayed step by step from its first recorded state (lax.scan of the transition): the final
+    state's event counters of one seat (not the segment sums the profiles use)."""
+    game = read_game(db, game_id)
+    s0 = jax.tree.map(lambda x: x[0], decode_states(game.states[:1], game.terrain))
+    params = game.params
+
+    def step(s, a):
+        return transition(s, a, params)[0], None
+
+    final, _ = jax.lax.scan(step, s0, jnp.asarray(game.actions))
+    return np.asarray(final.event_counts[seat], np.float32)
+
+
+def test_each_participants_play_is_read_from_their_seat_of_their_recorded_games(tmp_path):
+    """Item 4: archetype weights and style cluster per participant from the database: one who never pressed a
+    key, one who pressed one on every state (the scripted partner in their games does things at its seat)."""
+    with study_client(tmp_path, steps=12) as c:
+        Person(c).through()
+        Person(c).through(keys=lambda step: (0, 1, 2, 3, 5)[step % 5])  # moves and INTERACT, never STAY
+        db, study = c.flow.server.config.db, c.study
+    plays = participant_play(db, study)
+    assert [p.participant for p in plays] == [1, 2] and all(len(p.games) == 4 and p.steps == 48 for p in plays)
+    idle, busy = plays
+    steps, button = C["steps"], C["button"]
+    assert idle.counts[steps] == 48 and idle.counts[button] == 0 and not idle.features.any()
+    assert not idle.events.any()  # the partner's deliveries are not the participant's
+    recorded = _seat_actions(db, busy)
+    assert busy.counts[steps] == 48 and busy.counts[button] == np.sum(recorded != Action.STAY) > 0
+    assert busy.counts[C["interact"]] == np.sum(recorded == Action.INTERACT)
+    # the events agree with a step-by-step replay of every game at the participant's seat
+    for play in plays:
+        total = np.zeros_like(play.events)
+        for g in play.games:
+            ((p0,),) = db_rows(db, "SELECT participant0 FROM games WHERE id = ?", (g,))
+            total += _scan_events(db, g, 0 if p0 == play.participant else 1)
+        np.testing.assert_array_equal(play.events, total)
+    # the weights: the AA agent's alignment on the archetypes of the study's AA agent
+    coop = read_coop(study_coop(study, "AA"))
+    w = archetype_weights(plays, coop["archetypes"], coop["horizon"], coop["features"])
+    assert w.shape == (2, coop["archetypes"].shape[0]) and np.allclose(w.sum(1), 1.0) and (w >= 0).all()
+    assert study_coop(study, "Cook") is None  # not an AA agent
+    # the style cluster under a clustering by activity alone: centre 0 (no presses) and centre 1e-3
+    norm = {"layouts": [study.game.layout], "features": list(RAW_FEATURES),
+            "lo": [[0.0] * len(RAW_FEATURES)], "hi": [[1.0] * len(RAW_FEATURES)]}
+    (tmp_path / "clusters.json").write_text(json.dumps({"normalizer": norm, "assign": {
+        "features": ["activity"], "mean": [0.0], "components": [[1.0]], "centers": [[0.0], [1e-3]]}}))
+    clusters, dist = style_clusters(plays, tmp_path)
+    assert clusters.tolist() == [0, 1] and dist[1] == pytest.approx(np.sum(recorded != Action.STAY) / 48 - 1e-3)
+    rows = profile_rows(plays, w, clusters)
+    assert [r["cluster"] for r in rows] == [0, 1] and rows[1]["steps"] == 48 and rows[0]["soups_delivered"] == 0
+    with pytest.raises(FileNotFoundError, match="clusters.json"):
+        style_clusters(plays, tmp_path / "nowhere")

@@ -23,6 +23,7 @@ import numpy as np
 import uvicorn
 
 from jaxcook.agents.networks import make_network
+from jaxcook.archetypes.playdata import STUDY_FEATURES
 from jaxcook.env import Overcooked, make_params
 from jaxcook.io.checkpoints import save_checkpoint
 from jaxcook.web.app import create_app
@@ -64,7 +65,7 @@ def write_partner_files(root: Path) -> dict[str, str]:
     models = [_ppo_checkpoint(root / "coop" / f"archetype{k}" / "model.ckpt", 10 + k) for k in range(2)]
     coop = root / "coop" / "coop.json"
     coop.write_text(json.dumps({"archetypes": [[4.0, 1.0, 0.0, 2.0], [0.0, 3.0, 5.0, 1.0]],
-                                "features": ["a", "b", "c", "d"],
+                                "features": list(STUDY_FEATURES),
                                 "models": [{"archetype": k, "model": str(m)} for k, m in enumerate(models)]}))
     return {"ppo": str(run), "bc": str(root / "bc"), "aa": str(coop)}
 

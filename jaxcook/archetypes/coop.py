@@ -17,6 +17,7 @@ import numpy as np
 
 from jaxcook.agents.loading import checkpoint_paths, load_policies
 from jaxcook.archetypes.agent import AAAgent, AAParams
+from jaxcook.io.checkpoints import read_metadata
 from jaxcook.io.tables import load_table
 from jaxcook.rl.ppo import PartnerSpec
 from jaxcook.rl.runs import train_population
@@ -105,3 +106,15 @@ def load_aa_agent(coop_json: str | Path, rule: str = "sample", **options):
     models = [jax.tree.map(lambda x, i=i: x[i], stacked) for i in range(len(names))]
     return make_aa_agent(net, meta["obs"], models, np.asarray(d["archetypes"]), rule=rule,
                          horizon=int(meta["config"]["horizon"]), **options)
+
+
+def read_coop(coop_json: str | Path) -> dict:
+    """What a ``coop.json`` says of its AA agent without loading a network: ``archetypes`` float64 [K, 4] (the
+    study features' units), ``features`` (their names), ``horizon`` (the game length its alignment scales
+    to) and ``layout``, from the first cooperative model's checkpoint."""
+    d = _read_json(coop_json, "a coop.json from train/coop.py", ("models", "archetypes"))
+    if not d["models"]:
+        raise ValueError(f"{coop_json}: no cooperative models")
+    meta = read_metadata(Path(d["models"][0]["model"]))
+    return {"archetypes": np.asarray(d["archetypes"], np.float64), "features": d.get("features"),
+            "horizon": int(meta["config"]["horizon"]), "layout": meta.get("layout")}

@@ -250,14 +250,19 @@ def _check_steps(counts: np.ndarray, where: Sequence[str], min_steps: int) -> No
 
 
 @functools.partial(jax.jit, static_argnames="num_segments")
-def _replayed_counts(states: State, actions: jax.Array, segment: jax.Array, params: EnvParams, num_segments: int):
+def replayed_counts(states: State, actions: jax.Array, segment: jax.Array, params: EnvParams, num_segments: int
+                    ) -> tuple[jax.Array, jax.Array]:
+    """Recorded steps (``states`` [N] before each step, ``actions`` int [N, 2]) replayed through the transition
+    and summed per ``segment`` (int [N]; ids outside ``0..num_segments-1`` are dropped, e.g. padding):
+    ``(counters float32 [S, 2, NUM_COUNTERS], events float32 [S, 2, NUM_EVENTS])``."""
+
     def one(s, a):
         _, info = transition(s, a, params)
-        return step_counts(s, a, info, params)
+        return step_counts(s, a, info, params), info.events.astype(jnp.float32)
 
-    per_row = jax.vmap(one)(states, actions)  # [N, 2, C]
-    return jax.ops.segment_sum(per_row, segment, num_segments=num_segments)
-
+    per_row, events = jax.vmap(one)(states, actions)  # [N, 2, C], [N, 2, E]
+    return (jax.ops.segment_sum(per_row, segment, num_segments=num_segments),
+            jax.ops.segment_sum(events, segment, num_segments=num_segments))
 
 
 def human_style_counts(transitions, source: str = "human", rules: str = "2019",
@@ -271,8 +276,8 @@ def human_style_counts(transitions, source: str = "human", rules: str = "2019",
         raise StyleDataError(f"no recorded steps on {layout}")
     ids, segment = np.unique(transitions.trial, return_inverse=True)
     params = make_params(layout, rules)
-    counts = np.asarray(_replayed_counts(state_from_arrays(transitions.states), jnp.asarray(transitions.actions),
-                                         jnp.asarray(segment, jnp.int32), params, num_segments=len(ids)))
+    counts = np.asarray(replayed_counts(state_from_arrays(transitions.states), jnp.asarray(transitions.actions),
+                                        jnp.asarray(segment, jnp.int32), params, num_segments=len(ids))[0])
     score = np.zeros(len(ids), np.float32)
     np.add.at(score, segment, transitions.rewards)
     table = _table(source, layout, ids, counts, score)
