@@ -6,16 +6,12 @@
 Compile time is reported apart; env-steps/s counts every env step of every seed after compilation (one env
 step = one joint transition; self-play learns from both seats).
 
-``--ippo`` also trains the peer in the same run: IPPO on JaxMARL's Overcooked (``benchmarks/peers/ippo_jaxmarl.py``:
-JaxMARL's own IPPO script is not in the PyPI package, so an independent PureJaxRL-style implementation with the
-hyperparameters of JaxMARL's published overcooked config; needs ``pip install -e ".[bench]"``), one seed,
-``--ippo-updates`` updates of 16 envs x 128 steps after its compile, timed in chunks like ours; the ratio of
-the two env-steps/s is printed.
+The comparison with JaxMARL's own IPPO script (time to competence, compile included, 3 seeds each) is
+``benchmarks/time_to_competence.py``.
 """
 
 import argparse
 import json
-import sys
 import time
 from pathlib import Path
 
@@ -33,8 +29,6 @@ def main(argv=None):
     p.add_argument("--layout", default="cramped_room")
     p.add_argument("--target", type=float, default=200.0, help="training return to reach (all seeds)")
     p.add_argument("--chunk-updates", type=int, default=5)
-    p.add_argument("--ippo", action="store_true", help="also train the JaxMARL IPPO peer in the same run")
-    p.add_argument("--ippo-updates", type=int, default=300, help="peer updates timed (x 2,048 env steps)")
     p.add_argument("--split", action="store_true",
                    help="only measure where an update's time goes: 1 vs 4 epochs, 5-update chunks, median of 3")
     p.add_argument("--out", default="benchmarks/results/ppo_throughput.json")
@@ -68,11 +62,6 @@ def main(argv=None):
     result = {"seeds": args.seeds, "layout": args.layout, "compile_s": compile_s, "env_steps_per_s": rate,
               "reached_target": reached, "target": args.target, "history": history,
               "devices": [str(d) for d in jax.devices()], "jax": jax.__version__}
-    if args.ippo:
-        result["ippo_jaxmarl"] = bench_ippo(args.layout, args.ippo_updates, args.chunk_updates * 10)
-        result["ratio_vs_ippo"] = rate / result["ippo_jaxmarl"]["env_steps_per_s"]
-        print(f"jaxcook {rate:,.0f} env-steps/s vs IPPO on JaxMARL {result['ippo_jaxmarl']['env_steps_per_s']:,.0f}: "
-              f"x{result['ratio_vs_ippo']:.2f}", flush=True)
     print(json.dumps({k: v for k, v in result.items() if k not in ("history",)}, default=str))
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(result, indent=1))
@@ -98,30 +87,6 @@ def time_split(layout: str) -> None:
     epoch = (per_update[4] - per_update[1]) / 3
     print(f"s per update: 1 epoch {per_update[1]:.3f}, 4 epochs {per_update[4]:.3f}; one epoch {epoch:.3f}, rollout + "
           f"GAE {per_update[1] - epoch:.3f}; the 4 epochs are {100 * 4 * epoch / per_update[4]:.0f}% of an update")
-
-
-def bench_ippo(layout: str, updates: int, chunk: int) -> dict:
-    sys.path.insert(0, str(Path(__file__).resolve().parent))
-    from peers.ippo_jaxmarl import make_ippo
-
-    init, run, cfg = make_ippo(layout)
-    t0 = time.perf_counter()
-    runner = jax.jit(init)(jax.random.PRNGKey(0))
-    step = jax.jit(run, static_argnums=1).lower(runner, chunk).compile()
-    compile_s = time.perf_counter() - t0
-    train_s, done, last = 0.0, 0, float("nan")
-    per_update = cfg["num_envs"] * cfg["num_steps"]
-    while done < updates:
-        t1 = time.perf_counter()
-        runner, rets = step(runner)
-        rets = np.asarray(rets)
-        train_s += time.perf_counter() - t1
-        done += chunk
-        last = float(rets[rets > 0].mean()) if (rets > 0).any() else 0.0
-        print(f"ippo update {done:4d} env steps {done * per_update:>9,d} return {last:6.1f} ({train_s:6.1f}s)",
-              flush=True)
-    return {"compile_s": compile_s, "env_steps_per_s": done * per_update / train_s, "updates": done,
-            "env_steps": done * per_update, "last_chunk_return": last, "config": cfg}
 
 
 if __name__ == "__main__":

@@ -1,0 +1,111 @@
+"""JaxMARL's own IPPO script, run from the user's checkout of the JaxMARL repository (nothing of it is copied).
+
+``baselines/IPPO/ippo_ff_overcooked.py`` is loaded as it is, with its published ``config/ippo_ff_overcooked.yaml``;
+only what it needs from outside the computation is stubbed: ``wandb`` (its per-update ``wandb.log`` callback is
+where the curve is read: env steps, the logged ``returned_episode_returns``, the host time of the call),
+``hydra`` and ``omegaconf`` (its ``main`` is not called: ``make_train(config)`` is, as ``main`` does, with the
+layout and seed set). The ``jaxmarl`` package it imports is the one installed (``pip install jaxmarl==0.2.0``,
+the PyPI release, or ``pip install -e <checkout>``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import importlib.util
+import sys
+import time
+import types
+from pathlib import Path
+
+SCRIPT = Path("baselines/IPPO/ippo_ff_overcooked.py")
+CONFIG = Path("baselines/IPPO/config/ippo_ff_overcooked.yaml")
+
+
+class PeerError(ValueError):
+    """A checkout without the script, or an environment that cannot run it; the message says which."""
+
+
+def _number(v):
+    if isinstance(v, str):
+        try:
+            return float(v)  # YAML 1.1 reads 5e6 as a string; OmegaConf as the script runs it reads a number
+        except ValueError:
+            return v
+    return v
+
+
+def read_config(repo: str | Path) -> dict:
+    repo = Path(repo)
+    script, config = repo / SCRIPT, repo / CONFIG
+    if not script.is_file():
+        raise PeerError(f"--jaxmarl-repo {repo}: no {SCRIPT} there (a checkout of github.com/FLAIROx/JaxMARL?)")
+    if not config.is_file():
+        raise PeerError(f"--jaxmarl-repo {repo}: no {CONFIG} there")
+    import yaml
+
+    cfg = yaml.safe_load(config.read_text())
+    if not isinstance(cfg, dict) or "TOTAL_TIMESTEPS" not in cfg:
+        raise PeerError(f"{config}: not the IPPO config (no TOTAL_TIMESTEPS)")
+    return {k: _number(v) for k, v in cfg.items()}
+
+
+@contextlib.contextmanager
+def _stubs(log):
+    wandb = types.ModuleType("wandb")
+    wandb.log, wandb.init = log, lambda *a, **k: None
+    hydra = types.ModuleType("hydra")
+    hydra.main = lambda *a, **k: (lambda f: f)
+    omegaconf = types.ModuleType("omegaconf")
+    omegaconf.OmegaConf = type("OmegaConf", (), {"to_container": staticmethod(lambda c, **k: c)})
+    saved = {n: sys.modules.get(n) for n in ("wandb", "hydra", "omegaconf")}
+    sys.modules.update(wandb=wandb, hydra=hydra, omegaconf=omegaconf)
+    try:
+        yield
+    finally:
+        for n, m in saved.items():
+            if m is None:
+                sys.modules.pop(n, None)
+            else:
+                sys.modules[n] = m
+
+
+def run_ippo_script(repo: str | Path, layout: str = "cramped_room", seed: int = 0,
+                    total_timesteps: float | None = None, progress=None) -> dict:
+    """Train one seed with the script's ``make_train``; returns the curve (per update: env steps, logged
+    return, wall seconds since the start, compile included) and the config used."""
+    config = read_config(repo)
+    records: list[tuple[float, int, float]] = []
+
+    def log(metric):
+        rec = (time.perf_counter(), int(metric["env_step"]), float(metric["returned_episode_returns"]))
+        records.append(rec)
+        if progress is not None:
+            progress(rec)
+
+    with _stubs(log):
+        try:
+            import jax
+
+            spec = importlib.util.spec_from_file_location("jaxmarl_ippo_ff_overcooked", Path(repo) / SCRIPT)
+            mod = importlib.util.module_from_spec(spec)
+            with contextlib.redirect_stdout(sys.stderr):
+                spec.loader.exec_module(mod)
+        except ImportError as e:
+            raise PeerError(f"{Path(repo) / SCRIPT} cannot be imported here ({e}); it needs jaxmarl "
+                            "(pip install jaxmarl==0.2.0), distrax and optax") from None
+        layouts = mod.overcooked_layouts
+        if layout not in layouts:
+            raise PeerError(f"JaxMARL has no layout {layout!r}; it has {sorted(layouts)}")
+        config["ENV_KWARGS"] = dict(config.get("ENV_KWARGS") or {}, layout=layouts[layout])
+        config["SEED"], config["NUM_SEEDS"] = seed, 1
+        if total_timesteps is not None:
+            config["TOTAL_TIMESTEPS"] = float(total_timesteps)
+        t0 = time.perf_counter()
+        with contextlib.redirect_stdout(sys.stderr):  # the script prints the obs shape while tracing
+            out = jax.jit(mod.make_train(config))(jax.random.PRNGKey(seed))
+            jax.block_until_ready(out["metrics"])
+        wall = time.perf_counter() - t0
+    records.sort(key=lambda r: r[1])
+    shown = {k: v for k, v in config.items() if k not in ("ENV_KWARGS", "ENTITY", "PROJECT", "WANDB_MODE")}
+    return {"env_steps": [r[1] for r in records], "returns": [r[2] for r in records],
+            "wall_s": [r[0] - t0 for r in records], "total_wall_s": wall, "config": shown | {"layout": layout}}

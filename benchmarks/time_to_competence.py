@@ -1,0 +1,215 @@
+"""Time to a competent agent: jaxcook's default PPO vs JaxMARL's own IPPO script, wall clock with compile.
+
+    python benchmarks/time_to_competence.py --jaxmarl-repo ~/src/JaxMARL          # 3 seeds each + the population
+    python benchmarks/time_to_competence.py --no-peer --seeds 1                      # jaxcook only
+
+Competent: the first update whose training return (sparse, cramped_room) reaches 200 while the mean over the
+next 10 updates stays above 180 (:func:`jaxcook.rl.competence.first_competent`). jaxcook's curve is its
+per-update mean episode return (every update ends 32 episodes); IPPO's is what its script logs
+(``returned_episode_returns``). Every run is a fresh process (compile included, no cache shared), the clock
+starting just before the training function is built; seeds run one after another, then the 5-seed population
+as ``train/fcp.py`` stage 1 trains it (vmapped), until every seed is competent. Both run to their full
+budgets (jaxcook 2M env steps, IPPO its config's 5M) for the final returns.
+
+``--jaxmarl-repo PATH``: a checkout of github.com/FLAIROx/JaxMARL; its ``baselines/IPPO/ippo_ff_overcooked.py``
+runs from there (``benchmarks/peers/jaxmarl_ippo_script.py``) on the installed ``jaxmarl`` (``pip install -e
+".[bench]"``: the PyPI 0.2.0 release). Writes ``OUT/time_to_competence.json`` and ``OUT/curves.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from jaxcook.io.cli import nonnegative_int, positive_int, run_script
+from jaxcook.rl.competence import first_competent
+
+HERE = Path(__file__).resolve().parent
+
+
+class BenchError(ValueError):
+    pass
+
+
+def _jaxcook_worker(seeds: int, seed: int, layout: str, chunk: int, max_env_steps: int | None) -> dict:
+    import jax
+    import jax.numpy as jnp
+
+    from jaxcook.rl.ppo import make_train, ppo_config
+
+    overrides = {"total_env_steps": max_env_steps} if max_env_steps else {}
+    cfg = ppo_config(layout=layout, **overrides)
+    t0 = time.perf_counter()
+    init, train_chunk, _ = make_train(cfg)
+    keys = jnp.stack([jax.random.PRNGKey(seed + s) for s in range(seeds)])
+    ts = jax.jit(jax.vmap(init))(keys)
+    step = jax.jit(jax.vmap(train_chunk, in_axes=(0, None, None)), static_argnums=1)
+    steps, returns, wall = [], [], []
+    done = 0
+    n = max(c for c in range(1, chunk + 1) if cfg.num_updates % c == 0)  # equal chunks: one compile
+    while done < cfg.num_updates:
+        ts, m, _ = step(ts, n, None)
+        r = np.asarray(m["episode_return"])  # [seeds, n]
+        now = time.perf_counter() - t0
+        for i in range(n):  # the chunk's updates, their times spread over it
+            done += 1
+            steps.append(done * cfg.steps_per_update)
+            returns.append(r[:, i].tolist())
+            wall.append(now)
+        print(f"jaxcook seed {seed}{f'+{seeds - 1}' if seeds > 1 else ''}: {steps[-1]:>9,d} env steps, "
+              f"return {np.min(r[:, -1]):6.1f} (min over seeds), {now:6.1f} s", file=sys.stderr, flush=True)
+    return {"env_steps": steps, "returns": returns, "wall_s": wall, "total_wall_s": time.perf_counter() - t0,
+            "config": {k: (list(v) if isinstance(v, tuple) else v) for k, v in vars(cfg).items()}}
+
+
+def _ippo_worker(repo: str, seed: int, layout: str, max_env_steps: int | None) -> dict:
+    sys.path.insert(0, str(HERE))
+    from peers.jaxmarl_ippo_script import run_ippo_script
+
+    def progress(rec):
+        if rec[1] % (2048 * 50) == 0:
+            print(f"IPPO seed {seed}: {rec[1]:>9,d} env steps, return {rec[2]:6.1f}", file=sys.stderr, flush=True)
+
+    return run_ippo_script(repo, layout, seed, total_timesteps=max_env_steps, progress=progress)
+
+
+def _spawn(args: list[str], out: Path) -> dict:
+    cmd = [sys.executable, str(Path(__file__).resolve()), *args, "--worker-out", str(out)]
+    r = subprocess.run(cmd, env=os.environ | {"JAX_ENABLE_COMPILATION_CACHE": "false"})
+    if r.returncode != 0 or not out.exists():
+        raise BenchError(f"a benchmark run failed (exit {r.returncode}): {' '.join(args)}")
+    return json.loads(out.read_text())
+
+
+def _summary(run: dict, column: int | None = None) -> dict:
+    rets = np.asarray(run["returns"], np.float64)
+    if rets.ndim == 2:  # jaxcook: [updates, seeds]; the population is competent when its worst seed is
+        rets = rets.min(1) if column is None else rets[:, column]
+    comp = first_competent(run["env_steps"], rets, run["wall_s"])
+    out = {}
+    if np.asarray(run["returns"]).ndim == 2 and column is None and np.asarray(run["returns"]).shape[1] > 1:
+        each = [first_competent(run["env_steps"], np.asarray(run["returns"])[:, j], run["wall_s"])
+                for j in range(np.asarray(run["returns"]).shape[1])]
+        out["each_seed_competent_s"] = [None if c is None else c.wall_s for c in each]
+        out["every_seed_competent_s"] = None if None in each else max(c.wall_s for c in each)
+    return out | {"competent": None if comp is None else vars(comp), "final_return": float(np.mean(rets[-10:])),
+            "total_wall_s": run["total_wall_s"], "env_steps": run["env_steps"][-1],
+            "env_steps_per_s": run["env_steps"][-1] / run["total_wall_s"]}
+
+
+def _median(xs):
+    xs = [x for x in xs if x is not None]
+    return float(np.median(xs)) if xs else None
+
+
+def _plot(runs: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    colours = {"jaxcook": "tab:blue", "ippo": "tab:orange", "population": "tab:green"}
+    for name, items in runs.items():
+        for k, run in enumerate(items):
+            rets = np.asarray(run["returns"], np.float64)
+            rets = rets.min(1) if rets.ndim == 2 else rets
+            label = {"jaxcook": "jaxcook (default PPO, 1 seed)", "ippo": "JaxMARL IPPO script (1 seed)",
+                     "population": "jaxcook population (5 seeds vmapped, worst seed)"}[name]
+            ax.plot(run["wall_s"], rets, color=colours[name], lw=1.2, alpha=0.85, label=label if k == 0 else None)
+    ax.axhline(200, color="grey", ls="--", lw=0.8)
+    ax.set_xlabel("wall clock, compile included (s)")
+    ax.set_ylabel("training return (sparse)")
+    ax.set_title("time to competence on cramped_room")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--jaxmarl-repo", default=None, help="a checkout of the JaxMARL repository (its IPPO script)")
+    p.add_argument("--no-peer", action="store_true", help="jaxcook only")
+    p.add_argument("--seeds", type=positive_int, default=3, help="seeds per trainer (default: %(default)s)")
+    p.add_argument("--population", type=nonnegative_int, default=5,
+                   help="seeds of the vmapped population run (0: none; default: %(default)s)")
+    p.add_argument("--layout", default="cramped_room")
+    p.add_argument("--chunk-updates", type=positive_int, default=2, help="jaxcook updates per jitted call")
+    p.add_argument("--max-env-steps", type=positive_int, default=None,
+                   help="cut both budgets to this many env steps (default: each trainer's own)")
+    p.add_argument("--out", default="benchmarks/results/time_to_competence")
+    p.add_argument("--worker", choices=("jaxcook", "ippo"), default=None, help=argparse.SUPPRESS)
+    p.add_argument("--worker-seed", type=nonnegative_int, default=0, help=argparse.SUPPRESS)
+    p.add_argument("--worker-seeds", type=positive_int, default=1, help=argparse.SUPPRESS)
+    p.add_argument("--worker-out", default=None, help=argparse.SUPPRESS)
+    a = p.parse_args(argv)
+    if a.worker and not a.worker_out:
+        raise BenchError("--worker is internal (a run of the benchmark in its own process)")
+    if a.worker:
+        if a.worker == "jaxcook":
+            res = _jaxcook_worker(a.worker_seeds, a.worker_seed, a.layout, a.chunk_updates, a.max_env_steps)
+        else:
+            res = _ippo_worker(a.jaxmarl_repo, a.worker_seed, a.layout, a.max_env_steps)
+        Path(a.worker_out).write_text(json.dumps(res))
+        return
+    if not a.no_peer:
+        if not a.jaxmarl_repo:
+            raise BenchError("--jaxmarl-repo PATH (a checkout of github.com/FLAIROx/JaxMARL), or --no-peer")
+        sys.path.insert(0, str(HERE))
+        from peers.jaxmarl_ippo_script import read_config
+
+        read_config(a.jaxmarl_repo)  # the script and its config are there, before anything runs
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    common = ["--layout", a.layout, "--chunk-updates", str(a.chunk_updates)]
+    common += ["--max-env-steps", str(a.max_env_steps)] if a.max_env_steps else []
+    runs: dict[str, list] = {"jaxcook": [], "ippo": [], "population": []}
+    for s in range(a.seeds):
+        runs["jaxcook"].append(_spawn(["--worker", "jaxcook", "--worker-seed", str(s), *common],
+                                      out / f"jaxcook_seed{s}.json"))
+        if not a.no_peer:
+            runs["ippo"].append(_spawn(["--worker", "ippo", "--worker-seed", str(s), "--jaxmarl-repo",
+                                        a.jaxmarl_repo, *common], out / f"ippo_seed{s}.json"))
+    if a.population:
+        runs["population"].append(_spawn(["--worker", "jaxcook", "--worker-seeds", str(a.population), *common],
+                                         out / "population.json"))
+    result = {"layout": a.layout, "criterion": "return >= 200, mean of the next 10 updates > 180", "runs": {}}
+    for name, items in runs.items():
+        rows = [_summary(r) for r in items]
+        if not rows:
+            continue
+        result["runs"][name] = {
+            "per_seed": rows, "config": items[0]["config"],
+            "median_competent_s": _median([r["competent"] and r["competent"]["wall_s"] for r in rows]),
+            "median_competent_env_steps": _median([r["competent"] and r["competent"]["env_steps"] for r in rows]),
+            "median_final_return": _median([r["final_return"] for r in rows]),
+            "median_env_steps_per_s": _median([r["env_steps_per_s"] for r in rows])}
+    jc, ip = result["runs"].get("jaxcook"), result["runs"].get("ippo")
+    if jc and ip and jc["median_competent_s"] and ip["median_competent_s"]:
+        result["ratio_competent_s"] = ip["median_competent_s"] / jc["median_competent_s"]
+    (out / "time_to_competence.json").write_text(json.dumps(result | {"curves": runs}, indent=1))
+    try:
+        _plot({k: v for k, v in runs.items() if v}, out / "curves.png")
+    except ImportError:
+        pass
+    for name, r in result["runs"].items():
+        comp = [x["competent"] for x in r["per_seed"]]
+        print(f"{name:10s} competent at " + ", ".join(
+            "never" if c is None else f"{c['env_steps']:,} env steps / {c['wall_s']:.1f} s" for c in comp)
+            + f"; median {r['median_competent_s']} s; final return {r['median_final_return']:.1f}; "
+            f"{r['median_env_steps_per_s']:,.0f} env-steps/s over the whole run")
+    if "ratio_competent_s" in result:
+        print(f"jaxcook competent x{result['ratio_competent_s']:.2f} sooner than the IPPO script (median wall clock)")
+    print(f"written: {out / 'time_to_competence.json'}, {out / 'curves.png'}")
+
+
+if __name__ == "__main__":
+    run_script(main)
