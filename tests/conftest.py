@@ -13,9 +13,12 @@ import jax
 import numpy as np
 import pytest
 
-# tests run on CPU; keep XLA from grabbing every core's worth of threads per test process, and compile with the
-# older loop emitters: the suite's programs are tiny and compile-bound, and these compile them faster
-os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false --xla_cpu_use_fusion_emitters=false")
+# tests run on CPU; keep XLA from grabbing every core's worth of threads per test process, and compile for the
+# suite's programs, which are tiny and compile-bound: the older loop emitters and LLVM's lowest optimisation
+# level compile a PPO chunk about 2x faster (16.5 -> 8.5 s here); what the tests assert does not depend on it
+# (the same XLA graph and numerics; only the machine code is less optimised). Timings belong in benchmarks/.
+os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false --xla_cpu_use_fusion_emitters=false "
+                                   "--xla_backend_optimization_level=0")
 jax.config.update("jax_platform_name", "cpu")
 # One persistent compilation cache for the run (a fresh directory, removed at exit; set before anything
 # compiles): a program compiled again, as every train_population, evaluation or `jax.jit(lambda ...)` around the

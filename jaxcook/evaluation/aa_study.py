@@ -2,11 +2,12 @@
 
 An *agent* or *partner* entry is ``(policy, params)`` where ``params`` is stacked on a leading axis (a group
 of models of one policy: e.g. 3 PPO_SP seeds, or 12 held-out checkpoints); every member of an agent entry
-plays every member of a partner group, in both seats, ``games`` games each, in one vmapped call per
-(agent entry, partner group). Reported per agent and partner group: the score's mean, SD, SE and coefficient
-of variation (the study's Table III), cooperation measures (collisions, the agent's idle steps and blocked
-moves per game; for the AA agent its model switches per game and the step after which its leading archetype
-stopped changing), and paired Wilcoxon signed-rank tests between agents over the (partner, seat) cells.
+plays every member of a partner group, in both seats, ``games`` games each. Entries of one policy and network
+are played together in one compiled, vmapped program (:func:`run_study`), each member pair with the key it
+would have alone. Reported per agent and partner group: the score's mean, SD, SE and coefficient of variation
+(the study's Table III), cooperation measures (collisions, the agent's idle steps and blocked moves per game;
+for the AA agent its model switches per game and the step after which its leading archetype stopped
+changing), and paired Wilcoxon signed-rank tests between agents over the (partner, seat) cells.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import json
 from pathlib import Path
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from jaxcook.agents.play import play_with_stats
@@ -51,14 +53,42 @@ def _pair_games(env_params, agent, agent_params, partner, partner_params, keys, 
     return f(ap, keys)
 
 
+def _pair_keys(key, a: int, p: int) -> jax.Array:
+    return jax.random.split(key, a * p).reshape(a, p, -1)
+
+
 def pair_games(env_params, agent, agent_params, partner, partner_params, key, games: int, horizon: int = 400):
     """Scores and measures of every agent member x partner member x seat: arrays [A, P, 2, games]."""
-    a, p = _size(agent_params), _size(partner_params)
-    keys = jax.random.split(key, a * p).reshape(a, p, -1)
+    keys = _pair_keys(key, _size(agent_params), _size(partner_params))
+    return _play_block(env_params, agent, agent_params, partner, partner_params, keys, games, horizon)
+
+
+def _play_block(env_params, agent, agent_params, partner, partner_params, keys, games: int, horizon: int):
     ap = agent_params if jax.tree.leaves(agent_params) else None
     pp = partner_params if jax.tree.leaves(partner_params) else None
     out = _pair_games(env_params, agent, ap, partner, pp, keys, games=games, horizon=horizon)
     return {k: np.asarray(v) for k, v in out.items()}
+
+
+def _blocks(entries: dict) -> list[tuple]:
+    """Entries that one compiled program can play together: the same policy (static) and parameters of the
+    same structure and shapes (bar the leading member axis), concatenated on that axis. ``[(policy, params,
+    [(name, start, stop), ...]), ...]`` in the entries' order."""
+    out: dict = {}
+    for name, (policy, params) in entries.items():
+        leaves, treedef = jax.tree.flatten(params)
+        sig = (policy, treedef, tuple((np.shape(x)[1:], np.asarray(x).dtype.str) for x in leaves))
+        out.setdefault(sig, (policy, []))[1].append((name, params))
+    blocks = []
+    for policy, members in out.values():
+        spans, start = [], 0
+        for name, params in members:
+            spans.append((name, start, start + _size(params)))
+            start += _size(params)
+        params = (jax.tree.map(lambda *x: np.concatenate([np.asarray(v) for v in x]), *[m[1] for m in members])
+                  if len(members) > 1 else members[0][1])
+        blocks.append((policy, params, spans))
+    return blocks
 
 
 def summarise(scores: np.ndarray) -> dict:
@@ -71,11 +101,21 @@ def summarise(scores: np.ndarray) -> dict:
 def run_study(env_params, agents: dict, partner_groups: dict, key, games: int = 20, horizon: int = 400,
               log=print) -> dict:
     """``agents``/``partner_groups``: {name: (policy, stacked params)}. Returns the nested results dict."""
-    raw = {}
-    for (an, (ap, apar)), (gn, (gp, gpar)) in itertools.product(agents.items(), partner_groups.items()):
+    keys = {}
+    for an, gn in itertools.product(agents, partner_groups):  # one key per (agent, group), as pair_games splits it
         key, k = jax.random.split(key)
-        log(f"[aa study] {an} with {gn} ({_size(apar)} x {_size(gpar)} x 2 seats x {games} games)")
-        raw[(an, gn)] = pair_games(env_params, ap, apar, gp, gpar, k, games, horizon)
+        keys[(an, gn)] = _pair_keys(k, _size(agents[an][1]), _size(partner_groups[gn][1]))
+    raw = {}
+    # agents of one network (PPO_SP, PPO_BC, FCP) and groups of one policy play in one compiled program: every
+    # member pair with the key it would have alone, then split back (one compile per block pair, not per pair)
+    for (ap, apar, aspans), (gp, gpar, gspans) in itertools.product(_blocks(agents), _blocks(partner_groups)):
+        block_keys = jnp.concatenate([jnp.concatenate([keys[(an, gn)] for gn, _, _ in gspans], axis=1)
+                                      for an, _, _ in aspans])
+        log(f"[aa study] {', '.join(n for n, _, _ in aspans)} with {', '.join(n for n, _, _ in gspans)} "
+            f"({block_keys.shape[0]} x {block_keys.shape[1]} x 2 seats x {games} games)")
+        out = _play_block(env_params, ap, apar, gp, gpar, block_keys, games, horizon)
+        for (an, a0, a1), (gn, g0, g1) in itertools.product(aspans, gspans):
+            raw[(an, gn)] = {k: v[a0:a1, g0:g1] for k, v in out.items()}
     table = {}
     for an in agents:
         row = {}
