@@ -46,18 +46,38 @@ def human_data_path(split: str) -> Path:
     return path
 
 
+# The parsed human data (about 50 s to parse both splits here), like the compile cache: one fresh directory for
+# the run, owned by the controller and shared by the xdist workers; the first worker to need it parses under a
+# lock while the other waits, then both read the cache.
+if "JAXCOOK_TESTS_HUMAN_CACHE" not in os.environ:
+    os.environ["JAXCOOK_TESTS_HUMAN_CACHE"] = tempfile.mkdtemp(prefix="jaxcook-tests-human-")
+    atexit.register(shutil.rmtree, os.environ["JAXCOOK_TESTS_HUMAN_CACHE"], ignore_errors=True)
+
+
 @pytest.fixture(scope="session")
-def human_cache(tmp_path_factory):
-    """A fresh cache directory shared by the session: the first load parses, later loads hit the cache."""
-    return tmp_path_factory.mktemp("human_cache")
+def human_cache():
+    """The run's human-data cache directory, filled (both splits parsed) before it is handed out."""
+    import fcntl
+
+    from jaxcook.human.data import load_human_data
+
+    path = Path(os.environ["JAXCOOK_TESTS_HUMAN_CACHE"])
+    human_data_path("train")  # skips when the data is absent
+    with open(path / ".lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            for split in ("train", "test"):
+                load_human_data(split, data_dir=HUMAN_DATA, cache_dir=path)
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+    return path
 
 
 @pytest.fixture(scope="session")
 def human_data(human_cache):
-    """Both published splits, loaded (and cached) once per session: {"train": HumanData, "test": HumanData}."""
+    """Both published splits, loaded once per session: {"train": HumanData, "test": HumanData}."""
     from jaxcook.human.data import load_human_data
 
-    human_data_path("train")  # skips when the data is absent
     return {split: load_human_data(split, data_dir=HUMAN_DATA, cache_dir=human_cache) for split in ("train", "test")}
 
 

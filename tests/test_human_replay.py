@@ -132,14 +132,23 @@ def test_split_counts_order_and_trial_slices(human_data):
     assert (cc.states["pos"][first_rows] == np.array([[6, 3], [1, 3]])).all()
 
 
-def test_cache_round_trip_is_exact_and_needs_no_parse(human_data, human_cache, monkeypatch):
+def test_cache_round_trip_is_exact_and_needs_no_parse(tmp_path, monkeypatch):
+    """A split parsed and cached, then read back from the cache without parsing: equal array for array (on a
+    two-trial file of the published format; the session's full splits come from such a cache, and replay with
+    no mismatch in the tests above)."""
+    import pandas as pd
+
     import jaxcook.human.data as hd
 
+    df = pd.read_pickle(human_data_path("test"))
+    keep = df.workerid_num.isin(df.workerid_num.unique()[:2]) & (df.layout_name == df.layout_name.iloc[0])
+    df[keep].to_pickle(tmp_path / "clean_test_trials.pickle")
+    first = load_human_data("test", data_dir=tmp_path, cache_dir=tmp_path / "cache")
+    assert not first.report["from_cache"] and len(first.layouts)
     monkeypatch.setattr(hd, "read_pickle", lambda path: pytest.fail("the cache should be used"))
-    again = load_human_data("test", data_dir=human_data_path("test").parent, cache_dir=human_cache)
+    again = load_human_data("test", data_dir=tmp_path, cache_dir=tmp_path / "cache")
     assert again.report["from_cache"]
-    ref = human_data["test"]
-    for name, tr in ref.layouts.items():
+    for name, tr in first.layouts.items():
         got = again[name]
         for k in tr.states:
             np.testing.assert_array_equal(got.states[k], tr.states[k])
