@@ -88,20 +88,18 @@ def _spawn(args: list[str], out: Path) -> dict:
     return json.loads(out.read_text())
 
 
-def _summary(run: dict, column: int | None = None) -> dict:
-    rets = np.asarray(run["returns"], np.float64)
-    if rets.ndim == 2:  # jaxcook: [updates, seeds]; the population is competent when its worst seed is
-        rets = rets.min(1) if column is None else rets[:, column]
-    comp = first_competent(run["env_steps"], rets, run["wall_s"])
+def _summary(run: dict) -> dict:
+    per = np.asarray(run["returns"], np.float64)  # IPPO: [updates]; jaxcook: [updates, seeds]
     out = {}
-    if np.asarray(run["returns"]).ndim == 2 and column is None and np.asarray(run["returns"]).shape[1] > 1:
-        each = [first_competent(run["env_steps"], np.asarray(run["returns"])[:, j], run["wall_s"])
-                for j in range(np.asarray(run["returns"]).shape[1])]
+    if per.ndim == 2 and per.shape[1] > 1:  # the population: when each seed became competent, and all of them
+        each = [first_competent(run["env_steps"], per[:, j], run["wall_s"]) for j in range(per.shape[1])]
         out["each_seed_competent_s"] = [None if c is None else c.wall_s for c in each]
         out["every_seed_competent_s"] = None if None in each else max(c.wall_s for c in each)
+    rets = per.min(1) if per.ndim == 2 else per  # a population's curve: its worst seed
+    comp = first_competent(run["env_steps"], rets, run["wall_s"])
     return out | {"competent": None if comp is None else vars(comp), "final_return": float(np.mean(rets[-10:])),
-            "total_wall_s": run["total_wall_s"], "env_steps": run["env_steps"][-1],
-            "env_steps_per_s": run["env_steps"][-1] / run["total_wall_s"]}
+                  "total_wall_s": run["total_wall_s"], "env_steps": run["env_steps"][-1],
+                  "env_steps_per_s": run["env_steps"][-1] / run["total_wall_s"]}
 
 
 def _median(xs):

@@ -12,7 +12,6 @@ once.
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import re
 import shlex
@@ -22,6 +21,7 @@ from pathlib import Path
 
 import jax
 import pytest
+from script_helpers import load_script
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -73,14 +73,6 @@ def expand(line: str) -> list[list[str]]:
     return [argv[1:]]
 
 
-def _main(script: str):
-    path = REPO / script
-    spec = importlib.util.spec_from_file_location(f"chain_{path.stem}", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod.main
-
-
 @pytest.fixture(scope="module")
 def workdir(tmp_path_factory, human_cache):
     """One scratch project directory for the chains, with the human-data cache of the session and a persistent
@@ -108,7 +100,7 @@ def run_chain(page: str, workdir: Path, monkeypatch, human_cache) -> list[str]:
             assert script in TINY, f"docs/{page}: {script} has no tiny budget in this test (add one to TINY)"
             t0 = time.perf_counter()
             try:
-                _main(script)([*args, *TINY[script]])
+                load_script(script).main([*args, *TINY[script]])
             except SystemExit as e:  # a script that stops with a message is a broken chain
                 pytest.fail(f"docs/{page}: `{line}` stopped: {e}")
             ran.append(script)

@@ -4,37 +4,15 @@ exit status 2, no traceback; every script answers ``--help``."""
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
+from script_helpers import REPO, fails, load_script
 
 from jaxcook.io.cli import fraction, nonnegative_int, positive_int, run_script
 
-REPO = Path(__file__).resolve().parents[1]
 SCRIPTS = sorted(p for d in ("train", "cluster", "eval", "benchmarks") for p in (REPO / d).glob("*.py"))
-
-
-def _script(rel: str):
-    path = REPO / rel
-    spec = importlib.util.spec_from_file_location(f"script_{path.stem}", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
-def _fails(rel: str, argv: list[str], capsys) -> str:
-    """Run a script's main through the CLI edge; return its stderr, asserting status 2 and one error line."""
-    with pytest.raises(SystemExit) as e:
-        run_script(_script(rel).main, argv)
-    err = capsys.readouterr().err
-    assert e.value.code == 2, err
-    assert "Traceback" not in err
-    last = err.strip().splitlines()[-1]
-    assert "error:" in last
-    return last
 
 
 def test_argument_types():
@@ -47,17 +25,17 @@ def test_argument_types():
 
 
 def test_bad_arguments_name_themselves(capsys, tmp_path):
-    assert "argument --seeds: expected a positive integer, got 0" in _fails("train/selfplay.py", ["--seeds", "0"],
+    assert "argument --seeds: expected a positive integer, got 0" in fails("train/selfplay.py", ["--seeds", "0"],
                                                                              capsys)
-    assert "unknown layout name 'nowhere'" in _fails(
+    assert "unknown layout name 'nowhere'" in fails(
         "train/fcp.py", ["--layout", "nowhere", "--run-dir", str(tmp_path / "fcp")], capsys)
-    assert "total_env_steps must be >= 1" in _fails(
+    assert "total_env_steps must be >= 1" in fails(
         "train/selfplay.py", ["--total-env-steps", "-5", "--run-dir", str(tmp_path / "sp")], capsys)
-    assert "no checkpoints in population/" in _fails(
+    assert "no checkpoints in population/" in fails(
         "eval/crossplay.py", ["--agents", str(tmp_path), "--partners", str(tmp_path)], capsys)
-    assert "pyproject.toml: not a coop.json from train/coop.py (not JSON" in _fails("eval/aa_study.py", [
+    assert "pyproject.toml: not a coop.json from train/coop.py (not JSON" in fails("eval/aa_study.py", [
         "--coop", str(REPO / "pyproject.toml"), "--sp", str(tmp_path), "--heldout", str(tmp_path)], capsys)
-    missing = _fails("cluster/archetypes.py", ["--data", str(tmp_path / "none")], capsys)
+    missing = fails("cluster/archetypes.py", ["--data", str(tmp_path / "none")], capsys)
     assert "none.npz" in missing
     assert not any(tmp_path.glob("fcp/**/*.ckpt")) and not (tmp_path / "sp" / "train_state.ckpt").exists()
 
@@ -81,5 +59,5 @@ def test_a_real_process_prints_one_line_and_no_traceback(tmp_path):
 @pytest.mark.parametrize("path", SCRIPTS, ids=lambda p: str(p.relative_to(REPO)))
 def test_every_script_answers_help(path, capsys):
     with pytest.raises(SystemExit) as e:
-        _script(str(path.relative_to(REPO))).main(["--help"])
+        load_script(str(path.relative_to(REPO))).main(["--help"])
     assert e.value.code == 0 and "usage:" in capsys.readouterr().out

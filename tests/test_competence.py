@@ -2,15 +2,10 @@
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import pytest
+from script_helpers import fails
 
-from jaxcook.io.cli import run_script
 from jaxcook.rl.competence import first_competent
-
-REPO = Path(__file__).resolve().parents[1]
 
 
 def test_first_competent_needs_the_target_and_the_hold():
@@ -30,18 +25,10 @@ def test_first_competent_needs_the_target_and_the_hold():
         first_competent(steps, returns[:-1], wall)
 
 
-def _bench():
-    spec = importlib.util.spec_from_file_location("time_to_competence", REPO / "benchmarks/time_to_competence.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
 def test_the_benchmark_refuses_a_checkout_without_the_ippo_script(tmp_path, capsys):
     for argv, says in ((["--jaxmarl-repo", str(tmp_path)], "no baselines/IPPO/ippo_ff_overcooked.py"),
                        ([], "--jaxmarl-repo PATH")):
-        with pytest.raises(SystemExit) as e:
-            run_script(_bench().main, argv + ["--out", str(tmp_path / "out")])
-        err = capsys.readouterr().err.strip().splitlines()
-        assert e.value.code == 2 and len(err) == 1 and says in err[0], err
+        last = fails("benchmarks/time_to_competence.py", argv + ["--out", str(tmp_path / "out")], capsys,
+                     one_line=True)
+        assert says in last
         assert not (tmp_path / "out").exists()  # refused before anything ran or was written

@@ -6,7 +6,6 @@ quadrature of its model, missing games, bad input, the archetype hook and the co
 from __future__ import annotations
 
 import csv
-import importlib.util
 import json
 import math
 import types
@@ -16,6 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from scipy import integrate, special, stats
+from script_helpers import load_script
 
 from jaxcook.archetypes.agent import AAAgent, AAParams
 from jaxcook.env.types import NUM_EVENTS, Event
@@ -387,11 +387,8 @@ def test_the_figure(tmp_path, paper_table):
     assert path.stat().st_size > 5000 and path.read_bytes()[:4] == b"\x89PNG"
 
 
-def _script():
-    spec = importlib.util.spec_from_file_location("script_human_study", REPO / "eval/human_study.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+def _main(argv):
+    return load_script("eval/human_study.py").main(argv)
 
 
 def _write_csv(path, rows):
@@ -408,7 +405,7 @@ def test_the_command_line(tmp_path, capsys):
     weights = _write_csv(tmp_path / "w.csv", [{"participant": f"P{p:02d}", "cluster": p % 2, "a": p / 20,
                                               "b": 1 - p / 20} for p in range(1, 17)])
     out = tmp_path / "out"
-    _script().main([str(games), "--rating", "cooperative", "--agents", ",".join(AGENTS), "--samples", "200",
+    _main([str(games), "--rating", "cooperative", "--agents", ",".join(AGENTS), "--samples", "200",
                     "--chains", "2", "--no-plot", "--archetypes", str(weights), "--out", str(out)])
     printed = capsys.readouterr().out
     assert "== cooperative ==" in printed and "Spearman" in printed and "tables:" in printed
@@ -424,13 +421,13 @@ def test_the_command_line(tmp_path, capsys):
     study = tmp_path / "study.toml"
     study.write_text((REPO / "jaxcook/study/example.toml").read_text())
     with pytest.raises(SystemExit) as e:
-        run_script(_script().main, [str(tmp_path / "bad.csv"), "--study", str(study), "--no-plot",
+        run_script(_main, [str(tmp_path / "bad.csv"), "--study", str(study), "--no-plot",
                                     "--no-signed-rank", "--out", str(out)])
     err = capsys.readouterr().err.strip().splitlines()
     assert e.value.code == 2 and len(err) == 1 and "row 4, cooperative: 9 is outside the scale 1..5" in err[0]
     # the participants' weights from recorded games need the database
     with pytest.raises(SystemExit) as e:
-        run_script(_script().main, [str(games), "--rating", "cooperative", "--coop", "coop.json", "--no-plot",
+        run_script(_main, [str(games), "--rating", "cooperative", "--coop", "coop.json", "--no-plot",
                                     "--out", str(out)])
     err = capsys.readouterr().err.strip().splitlines()
     assert e.value.code == 2 and len(err) == 1 and "need --db" in err[0]
