@@ -1,11 +1,15 @@
 """The functional API: reset/step, auto-reset, mixed-layout batches, observations, interop, bad input."""
 
+import ast
+
 import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 from conftest import human_data_path
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from jaxcook.env import (
     CLASSIC_LAYOUTS,
@@ -19,7 +23,7 @@ from jaxcook.env import (
     state_to_dict,
     transition,
 )
-from jaxcook.env.interop import parse_state_string
+from jaxcook.env.interop import parse_state_string, python_literal
 from jaxcook.env.observations import LOSSLESS20_CHANNELS, LOSSLESS26_CHANNELS
 
 KEY = jax.random.PRNGKey(0)
@@ -268,6 +272,50 @@ def test_human_data_state_string_roundtrip():
                 want = list(obj["state"])
                 want[2] = min(want[2], 20)  # the web game counts past 20; the engine caps it
                 assert back["objects"][key]["state"] == want
+
+
+def _literal_or_error(parse, text):
+    try:
+        value = parse(text)
+    except (ValueError, SyntaxError, TypeError, MemoryError, RecursionError):
+        return "error"
+    return type(value).__name__, repr(value)
+
+
+@pytest.mark.parametrize("text", [
+    "{'a': [1, -2, 3.5, 1e5, 1E400], 'b': {'c': None, 'd': True, 'e': False}}",
+    "{'name': 'None', 'x': 'True or False'}",
+    "(1, 2)", "[1, 2,]", "{'a': true}", "{'a': null}", "{'a': NaN}", "[Infinity]", "[-Infinity]", "{1, 2}", "{1: 2}",
+    "'a' 'b'", "[01]", "[1_000]", "[+1]", "[.5]", "[5.]", "{'a': 'it\\'s'}", "-1", "''", "[]", "{'k': 'a\"b'}",
+    "[nullx]", "[None, Nonex]", "[xTrue]", "{'a': 1} # c", "", "   ", "[1, 2", "{'a': 'tab\there'}", "[-0.0, -0]",
+    "{'a': 1, 'a': 2}", "[ 1 ,\n 2 ]", "[True]", "[false]",
+])
+def test_python_literal_reads_what_literal_eval_reads(text):
+    """The json fast path of the human-data parser gives literal_eval's value, type for type, or its refusal."""
+    assert _literal_or_error(python_literal, text) == _literal_or_error(ast.literal_eval, text)
+
+
+_LITERALS = st.recursive(
+    st.none() | st.booleans() | st.integers() | st.floats(allow_nan=False) | st.text(max_size=6),
+    lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=6), inner, max_size=4)
+    | st.tuples(inner, inner), max_leaves=12)
+
+
+@settings(max_examples=300, deadline=None)
+@given(_LITERALS)
+def test_python_literal_equals_literal_eval_on_random_literals(value):
+    text = repr(value)
+    assert _literal_or_error(python_literal, text) == _literal_or_error(ast.literal_eval, text)
+
+
+def test_python_literal_equals_literal_eval_on_the_human_data():
+    import pandas as pd
+
+    df = pd.read_pickle(human_data_path("test"))
+    texts = list(df["state"].iloc[::41]) + list(df["joint_action"].unique())
+    assert texts
+    for text in texts:
+        assert python_literal(text) == ast.literal_eval(text), text
 
 
 def _good_dict():

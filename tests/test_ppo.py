@@ -149,6 +149,34 @@ def tiny_run(tmp_path_factory):
     return cfg, out, result
 
 
+def test_rollout_restarts_each_game_at_the_horizon_in_the_start_state():
+    """The trainer resets a finished game by selection (start state and its observation are constants): after
+    60 steps of 100-step games every env is at t=60; after 120, each game restarted at step 100 and is at t=20,
+    its observation that of its state; after 200, exactly the start state and its observation."""
+    from jaxcook.env import Overcooked, make_params
+
+    cfg = ppo_config(**{**TINY_CFG, "num_envs": 2, "rollout_len": 20, "hidden": (8,), "num_minibatches": 2,
+                        "update_epochs": 1, "total_env_steps": 2 * 20 * 10})
+    init, chunk, _ = make_train(cfg)
+    run = jax.jit(chunk, static_argnums=1)
+    ts = init(jax.random.PRNGKey(0))
+    ts, m, _ = run(ts, 3)
+    assert np.all(np.asarray(ts.env_state.time) == 60) and np.all(np.asarray(m["episodes"]) == 0)
+    ts, m, _ = run(ts, 3)
+    assert np.all(np.asarray(ts.env_state.time) == 20)
+    assert np.asarray(m["episodes"]).tolist() == [0, 2, 0]  # both games ended on step 100, in the fifth update
+    env = Overcooked(obs=cfg.obs)
+    params = make_params(cfg.layout, cfg.rules, horizon=cfg.horizon, cook_time=cfg.cook_time)
+    np.testing.assert_array_equal(ts.obs, jax.vmap(env.observe, in_axes=(0, None))(ts.env_state, params))
+    ts, m, _ = run(ts, 3)
+    ts, m, _ = run(ts, 1)
+    assert np.all(np.asarray(ts.env_state.time) == 0)
+    obs0, start = env.reset(jax.random.PRNGKey(1), params)
+    for leaf, want in zip(jax.tree.leaves(ts.env_state), jax.tree.leaves(start)):
+        np.testing.assert_array_equal(leaf, np.broadcast_to(want, leaf.shape))
+    np.testing.assert_array_equal(ts.obs, np.broadcast_to(obs0, ts.obs.shape))
+
+
 def test_tiny_training_beats_random(tiny_run):
     from jaxcook.agents.play import play_games
     from jaxcook.env import make_params

@@ -15,6 +15,8 @@ Reading is host-side numpy (fast enough for the 91,102 human-data rows); the res
 from __future__ import annotations
 
 import ast
+import json
+import re
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -26,17 +28,48 @@ from jaxcook.env.layouts import DIRECTIONS, Layout, Tile
 from jaxcook.env.types import GRID_DTYPE, NUM_EVENTS, EnvParams, Obj, State
 
 _DIR_INDEX = {tuple(int(v) for v in d): i for i, d in enumerate(DIRECTIONS)}
-_NAME_TO_OBJ = {"onion": Obj.ONION, "tomato": Obj.TOMATO, "dish": Obj.DISH, "soup": Obj.SOUP}
+_NAME_TO_OBJ = {"onion": int(Obj.ONION), "tomato": int(Obj.TOMATO), "dish": int(Obj.DISH), "soup": int(Obj.SOUP)}
+# plain ints for the per-row checks (an IntEnum member lookup is a slow attribute access, a million times per parse)
+_FLOOR, _COUNTER, _POT, _NONE = int(Tile.FLOOR), int(Tile.COUNTER), int(Tile.POT), int(Obj.NONE)
 
 
 class StateDictError(ValueError):
     """A reference state dict that does not describe a valid state of the given layout."""
 
 
+# A Python literal of dicts, lists, numbers, True/False/None and strings without quotes or escapes inside is JSON
+# once its strings are double-quoted and its three names spelled the JSON way outside the strings. json reads it
+# ~5x faster than ast.literal_eval, and to the same value; anything else (a tuple, an escape, a trailing comma, a
+# set, another name, JSON's own true/NaN) fails json and goes to ast, which decides.
+_JSONISH = re.compile(r"[\w\s\[\]{}:,.'+-]*")
+
+
+def _not_python(name: str):
+    raise ValueError(f"{name} is JSON, not a Python literal")
+
+
+def python_literal(text: str) -> Any:
+    """``ast.literal_eval(text)``, through json where the text is JSON in Python's spelling."""
+    if _JSONISH.fullmatch(text):
+        parts = text.split("'")  # with no quote inside a string: even parts are outside strings, odd parts inside
+        if len(parts) % 2:
+            for k in range(0, len(parts), 2):
+                bare = parts[k]
+                if "true" in bare or "false" in bare or "null" in bare:  # JSON's names are not Python's
+                    break
+                parts[k] = bare.replace("True", "true").replace("False", "false").replace("None", "null")
+            else:
+                try:
+                    return json.loads('"'.join(parts), parse_constant=_not_python)
+                except ValueError:
+                    pass
+    return ast.literal_eval(text)
+
+
 def parse_state_string(text: str) -> dict:
     """Parse a human-data ``state`` string (a Python repr, single quotes) into a dict."""
     try:
-        value = ast.literal_eval(text)
+        value = python_literal(text)
     except (ValueError, SyntaxError) as e:
         raise StateDictError(f"state string is not a Python literal: {e}") from None
     if not isinstance(value, dict):
@@ -92,6 +125,7 @@ def state_arrays_from_dict(d: Mapping, terrain: np.ndarray, cook_time: int = 20)
         if key not in d:
             raise StateDictError(f"state dict has no {key!r} key")
     h, w = terrain.shape
+    terrain = terrain.tolist() if isinstance(terrain, np.ndarray) else terrain
     players = d["players"]
     if not isinstance(players, Sequence) or len(players) != 2:
         raise StateDictError(f"state dict must have exactly 2 players, got {players!r:.80}")
@@ -103,7 +137,7 @@ def state_arrays_from_dict(d: Mapping, terrain: np.ndarray, cook_time: int = 20)
         if not isinstance(p, Mapping) or "position" not in p or "orientation" not in p:
             raise StateDictError(f"player {i} needs 'position' and 'orientation'")
         x, y = _xy(p["position"], f"player {i} position")
-        if not (0 <= x < w and 0 <= y < h) or terrain[y, x] != Tile.FLOOR:
+        if not (0 <= x < w and 0 <= y < h) or terrain[y][x] != _FLOOR:
             raise StateDictError(f"player {i} at {(x, y)} is not on a floor cell of the layout")
         o = _xy(p["orientation"], f"player {i} orientation")
         if o not in _DIR_INDEX:
@@ -142,17 +176,17 @@ def state_arrays_from_dict(d: Mapping, terrain: np.ndarray, cook_time: int = 20)
         x, y = _xy(ob["position"], f"object {k} ({name}) position")
         if not (0 <= x < w and 0 <= y < h):
             raise StateDictError(f"object {k} ({name}) at {(x, y)} is off the grid")
-        tile = terrain[y, x]
-        if tile not in (Tile.COUNTER, Tile.POT):
+        tile = terrain[y][x]
+        if tile not in (_COUNTER, _POT):
             raise StateDictError(f"object {k} ({name}) at {(x, y)} is not on a counter or pot")
-        if obj[y, x] != Obj.NONE:
+        if obj[y, x] != _NONE:
             raise StateDictError(f"two objects at {(x, y)}")
-        if tile == Tile.POT and name != "soup":
+        if tile == _POT and name != "soup":
             raise StateDictError(f"object {k} at pot {(x, y)} is a {name}, not a soup")
         obj[y, x] = _NAME_TO_OBJ[name]
         if name == "soup":
             on, to, tick = _soup_fields(ob, f"object {k} (soup at {(x, y)})", cook_time)
-            if tile == Tile.COUNTER and tick < cook_time:
+            if tile == _COUNTER and tick < cook_time:
                 raise StateDictError(f"soup on counter {(x, y)} is not ready (tick {tick})")
             if on + to == 0:
                 raise StateDictError(f"soup at {(x, y)} has no ingredients")

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import ast
 import dataclasses
+import functools
 import hashlib
 import os
 import tempfile
@@ -44,7 +45,17 @@ class HumanDataError(ValueError):
 
 def parse_joint_action(text) -> np.ndarray:
     """``'[[-1, 0], 'INTERACT']'`` (player 0 first) -> int32 [2] action indices."""
-    value = ast.literal_eval(text) if isinstance(text, str) else text
+    if isinstance(text, str):  # a file holds a few dozen distinct strings in ~10^5 rows: each parsed once
+        return np.array(_parse_joint_action_text(text), np.int32)
+    return _joint_action(text, text)
+
+
+@functools.lru_cache(maxsize=4096)
+def _parse_joint_action_text(text: str) -> tuple[int, int]:
+    return tuple(int(a) for a in _joint_action(ast.literal_eval(text), text))
+
+
+def _joint_action(value, text) -> np.ndarray:
     if not isinstance(value, (list, tuple)) or len(value) != 2:
         raise ValueError(f"a joint action is a pair of actions, got {text!r}")
     out = np.zeros((2,), np.int32)
