@@ -115,3 +115,14 @@ def test_the_check_catches_an_upward_import(tmp_path, source, expect):
         assert found == []
     else:
         assert len(found) == 1 and expect in found[0], found
+
+
+def test_the_suites_longest_first_order_names_files_that_exist():
+    """conftest hands the longest test files out first (CI's wall time depends on it): a renamed or removed file
+    must be renamed there too, or it silently loses its place."""
+    from conftest import LONGEST_FIRST
+
+    here = Path(__file__).resolve().parent
+    missing = [name for name in LONGEST_FIRST if not (here / name).is_file()]
+    assert not missing, f"conftest.LONGEST_FIRST names files that are not in tests/: {missing}"
+    assert len(set(LONGEST_FIRST)) == len(LONGEST_FIRST)

@@ -108,6 +108,13 @@ def test_checkpoint_roundtrip_is_exact(tmp_path):
     back, meta = load_checkpoint(path, template=params, expect={"layout": "cramped_room"})
     jax.tree.map(np.testing.assert_array_equal, params, back)
     assert meta["step"] == 3 and read_metadata(path)["layout"] == "cramped_room"
+    # a template of shapes alone (jax.eval_shape, as the policy loaders use) restores the same, and checks the same
+    shapes = jax.eval_shape(net.init, jax.random.PRNGKey(0), jax.ShapeDtypeStruct((1, 96), jnp.float32))
+    jax.tree.map(np.testing.assert_array_equal, params, load_checkpoint(path, template=shapes)[0])
+    wider = jax.eval_shape(make_network("mlp", hidden=(16,)).init, jax.random.PRNGKey(0),
+                           jax.ShapeDtypeStruct((1, 96), jnp.float32))
+    with pytest.raises(CheckpointError, match=r"is float32\[8\], expected float32\[16\]"):
+        load_checkpoint(path, template=wider)
 
 
 def test_checkpoint_errors(tmp_path):

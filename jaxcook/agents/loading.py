@@ -43,8 +43,10 @@ def load_policies(paths: Sequence[Path]):
     network = make_network(first["network"], hidden=tuple(first["hidden"]))
     env = Overcooked(obs=first["obs"])
     params0 = make_params(first["layout"], first["rules"])
-    obs, _ = env.reset(jax.random.PRNGKey(0), params0)
-    template = network.init(jax.random.PRNGKey(0), obs[0][None])
+    # the params' structure from shapes alone (an eager reset and init run op by op: seconds of tiny compiles)
+    obs, _ = jax.eval_shape(env.reset, jax.random.PRNGKey(0), params0)
+    one = jax.ShapeDtypeStruct((1,) + obs.shape[1:], obs.dtype)  # one player's observation, batch of 1
+    template = jax.eval_shape(network.init, jax.random.PRNGKey(0), one)
     trees = [load_checkpoint(p, template=template)[0] for p in paths]
     names = [f"{Path(p).parents[1].name}/{p.stem}" for p in paths]
     return names, jax.tree.map(lambda *x: jnp.stack(x), *trees), network, first

@@ -278,8 +278,10 @@ def load_bc(path: str | Path, layout: str | None = None):
 
         raise CheckpointError(f"{path}: not a BC checkpoint (kind={meta.get('kind')!r})")
     network = make_network("bc", hidden=tuple(meta["hidden"]), activation=meta.get("activation", "relu"))
-    dim = int(Overcooked(obs=meta["obs"]).reset(jax.random.PRNGKey(0), make_params(meta["layout"]))[0].shape[-1])
-    template = network.init(jax.random.PRNGKey(0), jnp.zeros((1, dim), jnp.float32))
+    # shapes only (jax.eval_shape): an eager reset and init would run op by op, seconds of tiny compiles
+    obs = jax.eval_shape(Overcooked(obs=meta["obs"]).reset, jax.random.PRNGKey(0), make_params(meta["layout"]))[0]
+    one = jax.ShapeDtypeStruct((1, obs.shape[-1]), jnp.float32)
+    template = jax.eval_shape(network.init, jax.random.PRNGKey(0), one)
     params, meta = load_checkpoint(path, template=template, expect={"layout": layout} if layout else None)
     return network, params, meta
 

@@ -116,11 +116,13 @@ def load_checkpoint(path: str | Path, template: Any = None, expect: Mapping[str,
     except (ValueError, KeyError, TypeError) as e:
         raise CheckpointError(f"{path}: checkpoint structure does not match ({e})") from None
     for (kp, want), got in zip(jax.tree_util.tree_flatten_with_path(template)[0], jax.tree.leaves(tree)):
-        want_shape, got_shape = np.shape(want), np.shape(got)
-        if want_shape != got_shape or np.asarray(want).dtype != np.asarray(got).dtype:
+        # a template leaf is an array or a jax.ShapeDtypeStruct (a template from jax.eval_shape: nothing computed)
+        want_shape, got_shape = tuple(getattr(want, "shape", np.shape(want))), np.shape(got)
+        want_dtype = np.dtype(want.dtype) if hasattr(want, "dtype") else np.asarray(want).dtype
+        if want_shape != got_shape or want_dtype != np.asarray(got).dtype:
             raise CheckpointError(
                 f"{path}: leaf {jax.tree_util.keystr(kp)} is {np.asarray(got).dtype}{list(got_shape)}, "
-                f"expected {np.asarray(want).dtype}{list(want_shape)} (another network, layout or config?)"
+                f"expected {want_dtype}{list(want_shape)} (another network, layout or config?)"
             )
     return tree, meta
 
