@@ -156,32 +156,23 @@ def tiny_run(tmp_path_factory):
     return cfg, out, result
 
 
-def test_rollout_restarts_each_game_at_the_horizon_in_the_start_state():
-    """The trainer resets a finished game by selection (start state and its observation are constants): after
-    60 steps of 100-step games every env is at t=60; after 120, each game restarted at step 100 and is at t=20,
-    its observation that of its state; after 200, exactly the start state and its observation."""
-    from jaxcook.env import Overcooked, make_params
+def test_rollout_restarts_each_game_at_the_horizon_in_the_start_state(tiny_run):
+    """The trainer resets a finished game by selection (start state and its observation are constants): after 12
+    updates of 100-step games (the fixture's programs, from the per-process cache) every game of both seeds ended
+    in each update and stands exactly in the start state, with its observation."""
+    from jaxcook.rl import runs
 
-    cfg = ppo_config(**{**TINY_CFG, "num_envs": 2, "rollout_len": 20, "hidden": (8,), "num_minibatches": 2,
-                        "update_epochs": 1, "total_env_steps": 2 * 20 * 10})
-    init, chunk, _ = make_train(cfg)
-    run = jax.jit(chunk, static_argnums=1)
-    ts = init(jax.random.PRNGKey(0))
-    ts, m, _ = run(ts, 3)
-    assert np.all(np.asarray(ts.env_state.time) == 60) and np.all(np.asarray(m["episodes"]) == 0)
-    ts, m, _ = run(ts, 3)
-    assert np.all(np.asarray(ts.env_state.time) == 20)
-    assert np.asarray(m["episodes"]).tolist() == [0, 2, 0]  # both games ended on step 100, in the fifth update
-    env = Overcooked(obs=cfg.obs)
-    params = make_params(cfg.layout, cfg.rules, horizon=cfg.horizon, cook_time=cfg.cook_time)
-    np.testing.assert_array_equal(ts.obs, jax.vmap(env.observe, in_axes=(0, None))(ts.env_state, params))
-    ts, m, _ = run(ts, 3)
-    ts, m, _ = run(ts, 1)
-    assert np.all(np.asarray(ts.env_state.time) == 0)
-    obs0, start = env.reset(jax.random.PRNGKey(1), params)
-    for leaf, want in zip(jax.tree.leaves(ts.env_state), jax.tree.leaves(start)):
-        np.testing.assert_array_equal(leaf, np.broadcast_to(want, leaf.shape))
-    np.testing.assert_array_equal(ts.obs, np.broadcast_to(obs0, ts.obs.shape))
+    cfg = tiny_run[0]
+    init_v, _, _, chunk_v, _ = runs._programs(cfg, None, 8, jax.device_count() == 1)
+    from jaxcook.rl.sharding import shard_train_state
+
+    ts0 = init_v(jnp.stack([jax.random.PRNGKey(5), jax.random.PRNGKey(6)]))  # reset's start state and observation
+    ts0, _ = shard_train_state(ts0, 2, cfg.num_envs)  # placed as a run places it: the run's compiled program serves
+    ts, m, _ = chunk_v(ts0, 12, None)
+    assert np.all(np.asarray(m["episodes"]) == cfg.num_envs) and np.all(np.asarray(m["shaped_per_game"])[:, -1] > 0)
+    jax.tree.map(np.testing.assert_array_equal, ts.env_state, ts0.env_state)
+    np.testing.assert_array_equal(ts.obs, ts0.obs)
+    assert not np.array_equal(ts.params["params"]["Dense_0"]["kernel"], ts0.params["params"]["Dense_0"]["kernel"])
 
 
 def test_tiny_training_beats_random(tiny_run):
@@ -257,9 +248,14 @@ def test_interrupted_run_resumes_to_the_same_result(tmp_path, tiny_run):
         if len(calls) == 1:
             raise KeyboardInterrupt
 
+    from jaxcook.rl import runs
+
+    hits = runs._cached_programs.cache_info().hits
     with pytest.raises(KeyboardInterrupt):
         train_population(short, [0, 1], tmp_path, chunk_updates=12, eval_games=8, log=log)
     resumed = train_population(short, [0, 1], tmp_path, chunk_updates=12, eval_games=8, log=lambda s: None)
+    # both calls (an equal config) reused the fixture's programs, traced and compiled once in this process
+    assert runs._cached_programs.cache_info().hits == hits + 2
     jax.tree.map(np.testing.assert_array_equal, resumed.params, full.params)
     np.testing.assert_array_equal(resumed.metrics["episode_return"], full.metrics["episode_return"])
 

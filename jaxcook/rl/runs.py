@@ -9,6 +9,7 @@ seed, update, env steps, evaluation return) and ``learning_curve.png``.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import time
 from collections.abc import Callable, Sequence
@@ -23,7 +24,7 @@ from jaxcook.env import Overcooked, make_params
 from jaxcook.io.checkpoints import CheckpointError, load_checkpoint, read_metadata, save_checkpoint
 from jaxcook.rl.distributed import agree, broadcast_tree, is_lead, on_lead, process_count, to_host
 from jaxcook.rl.ppo import PartnerSpec, PPOConfig, make_train
-from jaxcook.rl.sharding import replicate, shard_train_state
+from jaxcook.rl.sharding import replicate, replicated_sharding, shard_train_state
 
 
 class RunError(ValueError):
@@ -160,6 +161,38 @@ def _quiet(_: str) -> None:
     pass
 
 
+def _build_programs(config: PPOConfig, partner: PartnerSpec | None, eval_games: int, one_device: bool):
+    """The run's jitted programs: (vmapped init, chunk, network, vmapped chunk, self-play evaluation).
+    ``one_device``: the chunk's state comes out committed to the one device's mesh, as
+    :func:`~jaxcook.rl.sharding.shard_train_state` put it in (so the next chunk does not compile again)."""
+    init, chunk, network = make_train(config, partner)
+
+    def chunk_all(ts, k, partner_params):
+        ts, m, ck = jax.vmap(chunk, in_axes=(0, None, None))(ts, k, partner_params)
+        return (jax.lax.with_sharding_constraint(ts, replicated_sharding()) if one_device else ts), m, ck
+
+    chunk_v = jax.jit(chunk_all, static_argnums=1)
+    env = Overcooked(obs=config.obs)
+    env_params = make_params(config.layout, config.rules, horizon=config.horizon, cook_time=config.cook_time)
+    eval_fn = jax.jit(jax.vmap(lambda p, k: play_games(env, env_params, network, p, network, p, k, eval_games, 0,
+                                                       horizon=config.horizon)))
+    return jax.jit(jax.vmap(init)), chunk, network, chunk_v, eval_fn
+
+
+_cached_programs = functools.lru_cache(maxsize=8)(_build_programs)
+
+
+def _programs(config: PPOConfig, partner: PartnerSpec | None, eval_games: int, one_device: bool):
+    """:func:`_build_programs`, the same functions for the same (hashable) arguments within a process: a run of a
+    config trained before in this process (another seed set, a resume, the next model of a study) is neither
+    traced nor compiled again."""
+    try:
+        hash((config, partner))
+    except TypeError:  # a partner policy holding unhashable data: build afresh
+        return _build_programs(config, partner, eval_games, one_device)
+    return _cached_programs(config, partner, eval_games, one_device)
+
+
 def train_population(
     config: PPOConfig,
     seeds: Sequence[int],
@@ -204,8 +237,8 @@ def train_population(
     opened = on_lead(lambda: _open_run(run_dir, meta, config, seeds, allow_finished, processes), RunError)
     finished = opened["finished"]
 
-    init, chunk, network = make_train(config, partner)
-    init_v = jax.jit(jax.vmap(init))
+    one_device = shard and not finished and jax.device_count() == 1  # shard_train_state's "none"
+    init_v, chunk, network, chunk_plain, eval_fn = _programs(config, partner, eval_games, one_device)
     ts = init_v(jnp.stack([jax.random.PRNGKey(s) for s in seeds]))
     state_file = run_dir / "train_state.ckpt"
     metrics_file = run_dir / "metrics.ckpt"
@@ -243,13 +276,9 @@ def train_population(
 
     def chunk_placed(ts, k, partner_params):  # the state leaves as it came: one compile for every chunk
         ts, m, ck = jax.vmap(chunk, in_axes=(0, None, None))(ts, k, partner_params)
-        return (ts if placed is None else jax.lax.with_sharding_constraint(ts, placed)), m, ck
+        return jax.lax.with_sharding_constraint(ts, placed), m, ck
 
-    chunk_v = jax.jit(chunk_placed, static_argnums=1)
-    env = Overcooked(obs=config.obs)
-    env_params = make_params(config.layout, config.rules, horizon=config.horizon, cook_time=config.cook_time)
-    eval_fn = jax.jit(jax.vmap(lambda p, k: play_games(env, env_params, network, p, network, p, k, eval_games, 0,
-                                                       horizon=config.horizon)))
+    chunk_v = chunk_plain if placed is None or one_device else jax.jit(chunk_placed, static_argnums=1)
     eval_keys = jnp.stack([jax.random.PRNGKey(1000 + s) for s in seeds]) if partner is None else None
 
     def save_chunk(ck, host_ts, done, wall):  # the lead: kept checkpoints, metrics, state, curve

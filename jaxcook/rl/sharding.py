@@ -29,12 +29,17 @@ def _put(tree, sharding):
     return jax.tree.map(lambda x: global_array(x, sharding), tree)
 
 
+def replicated_sharding(devices=None) -> NamedSharding:
+    """Every leaf whole on every device (of one device: where :func:`shard_train_state` puts a state then)."""
+    return NamedSharding(device_mesh(devices), P())
+
+
 def shard_train_state(ts, num_seeds: int, num_envs: int, devices=None):
     """Place a seed-stacked TrainState on all devices; returns (state, how) with how in {"none", "seeds", "envs",
     "replicated"}."""
     mesh = device_mesh(devices)
     n = mesh.devices.size
-    replicated = NamedSharding(mesh, P())
+    replicated = replicated_sharding(devices)
     if n == 1:  # committed like the chunk's outputs, so the second chunk does not compile again
         return _put(ts, replicated), "none"
     if num_seeds % n == 0:
