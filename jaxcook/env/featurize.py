@@ -179,13 +179,19 @@ def _player_block62(state: State, i: int, params: EnvParams, fixed: bool) -> jax
     return jnp.concatenate([p.astype(jnp.int32) for p in parts])
 
 
+def _both_players(block, state: State, params: EnvParams, fixed: bool) -> jax.Array:
+    """``[2, F]``: one player's feature block for each player, as one vmapped computation over the player
+    index (the same integers as two calls; the program holds the block once, which halves its compile)."""
+    return jax.vmap(lambda i: block(state, i, params, fixed))(jnp.arange(2))
+
+
 def featurized96(state: State, params: EnvParams, dtype=jnp.float32, fixed: bool = False) -> jax.Array:
     """overcooked_ai 1.x ``featurize_state`` (num_pots=2) for both players: ``[2, 96]``.
 
     ``v_i = [F(i) (46), F(other) (46), other.pos - i.pos (2), i.pos (2)]``; ``F`` is listed in
     ``FEATURES96_PER_PLAYER``. ``fixed=True`` lets objects on counters and empty counters be "closest".
     """
-    blocks = [_player_block96(state, i, params, fixed) for i in (0, 1)]
+    blocks = _both_players(_player_block96, state, params, fixed)
     p = state.pos
     v0 = jnp.concatenate([blocks[0], blocks[1], p[1] - p[0], p[0]])
     v1 = jnp.concatenate([blocks[1], blocks[0], p[0] - p[1], p[1]])
@@ -198,7 +204,7 @@ def featurized62(state: State, params: EnvParams, dtype=jnp.float32, fixed: bool
     ``v_0 = [G(0), G(1), p1 - p0, p0]``; ``v_1 = [G(1), G(0), p0 - p1, p0]`` (player 0's position: the 2019
     bug; ``fixed`` uses p1). ``G`` is listed in ``FEATURES62_PER_PLAYER``.
     """
-    blocks = [_player_block62(state, i, params, fixed) for i in (0, 1)]
+    blocks = _both_players(_player_block62, state, params, fixed)
     p = state.pos
     v0 = jnp.concatenate([blocks[0], blocks[1], p[1] - p[0], p[0]])
     v1 = jnp.concatenate([blocks[1], blocks[0], p[0] - p[1], p[1] if fixed else p[0]])
