@@ -9,6 +9,7 @@ each), then mean ± standard error across seeds.
 
 from __future__ import annotations
 
+import functools
 import json
 from pathlib import Path
 
@@ -44,12 +45,17 @@ def partner_scores(run_dir: str | Path, partner_ckpt: str | Path, layout: str, g
     agent = NetworkPolicy(net, meta["obs"])
     env_params = make_params(layout, meta.get("rules", "2019"))
     s = jax.tree.leaves(stacked)[0].shape[0]
-
-    def one(p, k):
-        return play_both_seats(env_params, agent, p, partner, params_p, k, games)
-
-    ret = np.asarray(jax.jit(jax.vmap(one))(stacked, jax.random.split(jax.random.PRNGKey(seed), s)))
+    keys = jax.random.split(jax.random.PRNGKey(seed), s)
+    ret = np.asarray(_seed_scores(env_params, agent, stacked, partner, params_p, keys, games=games))
     return ret.mean(axis=(1, 2))
+
+
+@functools.partial(jax.jit, static_argnames=("agent", "partner", "games"))
+def _seed_scores(env_params, agent, stacked, partner, partner_params, keys, games: int):
+    """[S, 2, games]: each seed's agent with the partner, both seatings; one program per (policies, shapes), so
+    every run of a study (they share a network) with every partner model of one shape reuses it."""
+    return jax.vmap(lambda p, k: play_both_seats(env_params, agent, p, partner, partner_params, k, games))(stacked,
+                                                                                                            keys)
 
 
 def _stat(x) -> tuple[float, float]:
