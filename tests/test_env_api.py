@@ -82,6 +82,30 @@ def test_autoreset_resets_only_finished_envs_and_keeps_final_state():
     assert int(nxt.event_counts[2].sum()) == 0 and float(nxt.sparse_return[2]) == 0.0
 
 
+@pytest.mark.parametrize("random_start", [False, True])
+def test_step_with_final_observation_equals_step_and_final_observation(random_start):
+    """The trainer's step (reset by selection with the fixed start cells) gives exactly what ``step`` and
+    ``final_observation`` give, on steps where a game goes on and where one ends, vmapped and jitted."""
+    env = Overcooked(obs="featurized96", random_start=random_start)
+    params = make_params("cramped_room", horizon=5)
+    keys = jax.random.split(KEY, 3)
+    _, state = jax.vmap(env.reset, in_axes=(0, None))(keys, params)
+    state = state.replace(time=jnp.array([0, 3, 4], jnp.int32))  # env 2 finishes on this step
+    acts = jnp.array([[1, 1], [4, 4], [1, 5]], jnp.int32)
+
+    @jax.jit
+    def both(keys, state, acts):
+        want = jax.vmap(env.step, in_axes=(0, 0, 0, None))(keys, state, acts, params)
+        final = jax.vmap(env.final_observation, in_axes=(0, None))(want[4], params)
+        got = jax.vmap(env.step_with_final_observation, in_axes=(0, 0, 0, None))(keys, state, acts, params)
+        return (*want, final), got
+
+    want, got = both(keys, state, acts)
+    assert np.asarray(got[3]).tolist() == [False, False, True]
+    for w, g in zip(jax.tree.leaves(want), jax.tree.leaves(got)):
+        np.testing.assert_array_equal(w, g)
+
+
 def test_step_compiles_once():
     env = Overcooked()
     params = make_params("cramped_room")

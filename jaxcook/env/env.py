@@ -153,6 +153,26 @@ class Overcooked:
         )
         return obs, out_state, reward, done, info
 
+    def step_with_final_observation(self, key: jax.Array, state: State, actions: jax.Array, params: EnvParams):
+        """:meth:`step` and :meth:`final_observation` of its info together: ``(obs, state, reward, done, info,
+        final_obs)``, the same values. With the fixed start cells the start state and its observation do not
+        depend on the key, so a finished game is reset by selecting them and the one observation computed is the
+        reached state's (a program holds one observation function instead of three: the cheaper choice wherever
+        both observations are needed, e.g. a trainer bootstrapping at the horizon)."""
+        if self.random_start:
+            obs, out_state, reward, done, info = self.step(key, state, actions, params)
+            return obs, out_state, reward, done, info, self.final_observation(info, params)
+        next_state, info = self.step_env(state, actions, params)
+        done = next_state.time >= params.horizon
+        final_obs = self.observe(next_state, params)
+        start_obs, start = self.reset(key, params)  # constants: the key is unused without random_start
+        out_state = jax.tree.map(lambda r, n: jnp.where(done, r, n), start, next_state)
+        obs = jnp.where(done, start_obs, final_obs)
+        info = AutoResetInfo(
+            **{f.name: getattr(info, f.name) for f in dataclasses.fields(StepInfo)}, final_state=next_state
+        )
+        return obs, out_state, jnp.sum(info.sparse_by_player), done, info, final_obs
+
     def final_observation(self, info: AutoResetInfo, params: EnvParams) -> jax.Array:
         """Observation of the pre-reset state of a step (compute it only where you need it)."""
         return self.observe(info.final_state, params)

@@ -216,11 +216,6 @@ def _permutation(key: jax.Array, size: int) -> jax.Array:
     return jnp.argsort(jax.random.uniform(key, (size,))).astype(jnp.int32)
 
 
-def _rows(done: jax.Array, x: jax.Array) -> jax.Array:
-    """``done`` [N] shaped to broadcast against ``x`` [N, ...]."""
-    return done.reshape(done.shape + (1,) * (x.ndim - 1))
-
-
 def self_play_chance(env_steps: jax.Array, mix: tuple[int, int]) -> jax.Array:
     """Chance that an episode's partner is the learner itself: 1 until ``mix[0]``, 0 from ``mix[1]``."""
     start, end = mix
@@ -331,8 +326,7 @@ def make_train(config: PPOConfig, partner: PartnerSpec | None = None) -> tuple[C
 
         def step(carry, _):
             env_state, obs, key, seat, perm, pcarry, self_partner = carry
-            # the third key once drew reset states; kept, so every other stream is what it was
-            key, k_act, _, k_partner, k_seat, k_perm = jax.random.split(key, 6)
+            key, k_act, k_env, k_partner, k_seat, k_perm = jax.random.split(key, 6)
             if mix:
                 k_partner, k_self, k_mix = jax.random.split(k_partner, 3)
             flat = learner_view(obs, seat)
@@ -347,15 +341,11 @@ def make_train(config: PPOConfig, partner: PartnerSpec | None = None) -> tuple[C
                     mirror = learner_view(obs, 1 - seat)
                     other = jnp.where(self_partner, apply_fn(ts.params, mirror)[0].sample(seed=k_self), other)
                 joint = jnp.where(seat[:, None] == 0, jnp.stack([action, other], -1), jnp.stack([other, action], -1))
-            # the bare transition, then the reset by selection: the start state and its observation are constants
-            # (fixed start cells), so the one observation computed per step is the reached state's, which is
-            # also what a finished game bootstraps from (one observation function in the program, not three)
-            final_state, info = jax.vmap(env.step_env, in_axes=(0, 0, None))(env_state, joint.astype(jnp.int32),
-                                                                             env_params)
-            done = final_state.time >= env_params.horizon
-            final_obs = jax.vmap(env.observe, in_axes=(0, None))(final_state, env_params)
-            env_state = jax.tree.map(lambda a, b: jnp.where(_rows(done, b), a, b), start_state, final_state)
-            nxt_obs = jnp.where(_rows(done, final_obs), start_obs, final_obs)
+            # the reached state's observation is computed once: the next observation where the game goes on, the
+            # bootstrap's where it ended (the start state's is a constant)
+            nxt_obs, env_state, _, done, info, final_obs = jax.vmap(
+                env.step_with_final_observation, in_axes=(0, 0, 0, None))(
+                jax.random.split(k_env, n), env_state, joint.astype(jnp.int32), env_params)
             sparse = jnp.sum(info.sparse_by_player, axis=-1)  # the team's reward
             shaped_seats = info.shaped_by_player  # [N, 2]
             if config.team_shaping:
@@ -382,10 +372,9 @@ def make_train(config: PPOConfig, partner: PartnerSpec | None = None) -> tuple[C
                     self_partner = jnp.where(done, jax.random.uniform(k_mix, (n,)) < p_self, self_partner)
             stats = {"sparse": jnp.sum(info.sparse_by_player), "shaped": jnp.sum(info.shaped_by_player),
                      "episodes": jnp.sum(done),
-                     "episode_return": jnp.sum(jnp.where(done, final_state.sparse_return, 0.0))}
+                     "episode_return": jnp.sum(jnp.where(done, info.final_state.sparse_return, 0.0))}
             return (env_state, nxt_obs, key, seat, perm, pcarry, self_partner), (tr, stats)
 
-        start_obs, start_state = env.reset(jax.random.PRNGKey(0), env_params)  # the key is unused (fixed start)
         carry0 = (ts.env_state, ts.obs, ts.key, ts.seat, ts.partner_perm, ts.partner_carry, ts.self_partner)
         partner_now = ts.partner_perm[0] if sequential else jnp.int32(-1)
         (env_state, obs, key, seat, perm, pcarry, self_partner), (traj, stats) = jax.lax.scan(
