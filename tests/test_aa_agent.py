@@ -1,5 +1,7 @@
 """The AA agent: partner features from the event log, exact alignment, and the four model-choice rules."""
 
+import dataclasses
+
 import distrax
 import jax
 import jax.numpy as jnp
@@ -150,3 +152,49 @@ def test_study_plays_entries_of_one_policy_together_as_each_pair_alone():
         alone = pair_games(env_params, *agents[an], *groups[gn], keys[an, gn], games=2, horizon=60)
         assert res["cells"][an][gn] == alone["score"].mean(axis=(0, 3)).ravel().tolist(), (an, gn)
     assert res["table"]["a"]["g1"]["games"] == 2 * 3 * 2 * 2 and res["table"]["b"]["g2"]["games"] == 1 * 1 * 2 * 2
+
+
+@dataclasses.dataclass(frozen=True)
+class _Biased:
+    """Samples each step from softmax(params): both a member's params and its key show in its games."""
+
+    obs: None = None
+
+    def init_carry(self, batch):
+        return ()
+
+    def act(self, params, obs, state, seat, carry, key, env_params):
+        logits = jnp.broadcast_to(params, (seat.shape[0], params.shape[-1]))
+        return jax.random.categorical(key, logits).astype(jnp.int32), carry
+
+    def reset(self, carry, done):
+        return carry
+
+
+def test_over_pairs_gives_each_pair_and_seating_the_games_it_gets_alone():
+    """The flattened (agent, partner, seat) batch of ``over_pairs`` and the one-scan ``play_both_seats``: each
+    triple's final states equal a plain game with that member pair, seating and half of the pair's key."""
+    from jaxcook.agents.play import over_pairs, play, play_both_seats
+
+    env_params = make_params("cramped_room", cook_time=3)
+    pol = _Biased()
+    pa = jnp.asarray(np.random.default_rng(0).normal(0, 2, (2, 6)), jnp.float32)
+    pb = jnp.asarray(np.random.default_rng(1).normal(0, 2, (3, 6)), jnp.float32)
+    keys = jax.random.split(jax.random.PRNGKey(4), 6).reshape(2, 3, -1)
+
+    def one(x, y, seat, k):
+        final = play(env_params, pol, x, pol, y, k, 2, seat, horizon=40)
+        return {"pos": final.pos, "events": final.event_counts, "score": final.sparse_return}
+
+    out = jax.jit(lambda a, b, k: over_pairs(one, a, b, k))(pa, pb, keys)
+    assert out["pos"].shape == (2, 3, 2, 2, 2, 2)  # [A, P, seat, games, players, xy]
+    alone = jax.jit(one)
+    for i, j in ((0, 2), (1, 0), (1, 1)):
+        halves = jax.random.split(keys[i, j])
+        for s in (0, 1):
+            ref = alone(pa[i], pb[j], jnp.int32(s), halves[s])
+            for name, v in ref.items():
+                np.testing.assert_array_equal(out[name][i, j, s], v, err_msg=f"{name} of pair {(i, j)} seat {s}")
+    assert len({out["pos"][i, j, s].tobytes() for i in range(2) for j in range(3) for s in range(2)}) == 12
+    both = jax.jit(lambda k: play_both_seats(env_params, pol, pa[1], pol, pb[2], k, 2, horizon=40))(keys[1, 2])
+    np.testing.assert_array_equal(both, out["score"][1, 2])

@@ -181,6 +181,26 @@ def test_human_replay_reproduces_the_recorded_score(human_data, cramped_table):
         norm.transform(StyleTable.from_columns({**table.to_columns(), "layout": np.full(len(table), "ring")}))
 
 
+def test_recordings_replayed_together_give_each_its_own_table(human_data, cramped_table):
+    """Both splits of a layout are replayed in one call (``human_styles``): each recording's table equals its
+    table alone, trial ids that repeat across recordings stay apart, and a recording of another layout is
+    refused."""
+    from jaxcook.styles.features import _style_counts
+
+    trans = human_data["train"]["cramped_room"]
+    ids = trans.trial_ids
+    first, rest = trans.select(np.isin(trans.trial, ids[:3])), trans.select(~np.isin(trans.trial, ids[:3]))
+    a, b, again = _style_counts([("a", first), ("b", rest), ("c", first)], "2019", 50)
+    whole = {k: v for k, v in cramped_table.to_columns().items() if k != "source"}
+    both = StyleTable.concat([a, b]).to_columns()
+    for k, v in whole.items():
+        np.testing.assert_array_equal(both[k], v, err_msg=k)
+    np.testing.assert_array_equal(again.counts, a.counts)
+    assert set(a.source) == {"a"} and set(b.source) == {"b"} and set(again.source) == {"c"}
+    with pytest.raises(StyleDataError, match="several layouts"):
+        _style_counts([("a", first), ("x", human_data["train"]["asymmetric_advantages"])], "2019", 50)
+
+
 def test_style_clustering_pipeline_files_and_roundtrip(cramped_table, tmp_path):
     import json
 

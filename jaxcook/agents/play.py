@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from jaxcook.agents.policy import NetworkPolicy, Policy
 from jaxcook.env import EnvParams, Overcooked
@@ -91,10 +92,33 @@ def play_games(env: Overcooked, params: EnvParams, net_a, params_a, net_b, param
 
 def play_both_seats(params: EnvParams, policy_a: Policy, params_a, policy_b: Policy, params_b, key,
                     num_games: int, horizon: int = 400) -> jax.Array:
-    """float32 [2, num_games]: sparse returns with A in seat 0, then with A in seat 1."""
-    k0, k1 = jax.random.split(key)
-    return jnp.stack([play(params, policy_a, params_a, policy_b, params_b, k0, num_games, 0, horizon).sparse_return,
-                      play(params, policy_a, params_a, policy_b, params_b, k1, num_games, 1, horizon).sparse_return])
+    """float32 [2, num_games]: sparse returns with A in seat 0, then with A in seat 1 (the key split in two, one
+    half per seating). One game loop vmapped over the seating: one scan to trace and compile, not two."""
+    return jax.vmap(lambda seat, k: play(params, policy_a, params_a, policy_b, params_b, k, num_games, seat,
+                                         horizon).sparse_return)(jnp.arange(2), jax.random.split(key))
+
+
+def over_pairs(one, stacked_a, stacked_b, keys: jax.Array):
+    """``one(params_a, params_b, seat_a, key)`` for every member of ``stacked_a`` with every member of
+    ``stacked_b`` in both seatings: outputs with a leading ``[A, P, 2]``.
+
+    ``keys`` is ``[A, P]`` keys, one per pair, split in two for the seatings as :func:`play_both_seats` splits
+    it, so each pair gets exactly what it would get alone. The (agent, partner, seat) triples are one vmapped
+    batch (the members' params gathered per triple), not three nested vmaps: the game loop is traced and
+    batched once, which makes the program several times cheaper to build, and it runs as fast.
+    ``stacked_a`` / ``stacked_b`` may be None (a policy without params: ``one`` gets None).
+    """
+    a, p = keys.shape[:2]
+    ai, pi, si = (x.ravel() for x in np.meshgrid(np.arange(a), np.arange(p), np.arange(2), indexing="ij"))
+    seat_keys = jax.vmap(jax.random.split)(keys.reshape(a * p, *keys.shape[2:]))
+    seat_keys = seat_keys.reshape(a * p * 2, *keys.shape[2:])
+
+    def take(tree, idx):
+        return None if tree is None else jax.tree.map(lambda x: x[idx], tree)
+
+    out = jax.vmap(one, in_axes=(None if stacked_a is None else 0, None if stacked_b is None else 0, 0, 0))(
+        take(stacked_a, ai), take(stacked_b, pi), jnp.asarray(si, jnp.int32), seat_keys)
+    return jax.tree.map(lambda x: x.reshape(a, p, 2, *x.shape[1:]), out)
 
 
 def cross_play(env: Overcooked, params: EnvParams, net, agents, partners, key, num_games: int,
@@ -104,11 +128,8 @@ def cross_play(env: Overcooked, params: EnvParams, net, agents, partners, key, n
     ``agents`` and ``partners`` are params stacked along a leading axis (populations of ``net``).
     """
     policy = NetworkPolicy(net, env.obs)
-
-    def one(pa, pb, k):
-        return play_both_seats(params, policy, pa, policy, pb, k, num_games, horizon)
-
     a = jax.tree.leaves(agents)[0].shape[0]
     p = jax.tree.leaves(partners)[0].shape[0]
     keys = jax.random.split(key, a * p).reshape(a, p, -1)
-    return jax.vmap(lambda pa, ks: jax.vmap(lambda pb, k: one(pa, pb, k))(partners, ks))(agents, keys)
+    return over_pairs(lambda pa, pb, seat, k: play(params, policy, pa, policy, pb, k, num_games, seat,
+                                                   horizon).sparse_return, agents, partners, keys)

@@ -21,7 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxcook.agents.play import play_with_stats
+from jaxcook.agents.play import over_pairs, play_with_stats
 from jaxcook.archetypes.agent import AAAgent
 
 
@@ -43,14 +43,7 @@ def _pair_games(env_params, agent, agent_params, partner, partner_params, keys, 
             out["settled_at"] = carry.settled_at
         return out
 
-    def over_seats(pa, pb, k):
-        return jax.vmap(lambda s, kk: one(pa, pb, s, kk))(np.arange(2), jax.random.split(k, 2))
-
-    ap, pp = agent_params, partner_params
-    f = jax.vmap(lambda pa, ks: jax.vmap(lambda pb, k: over_seats(pa, pb, k),
-                                         in_axes=(0 if pp is not None else None, 0))(pp, ks),
-                 in_axes=(0 if ap is not None else None, 0))
-    return f(ap, keys)
+    return over_pairs(one, agent_params, partner_params, keys)
 
 
 def _pair_keys(key, a: int, p: int) -> jax.Array:

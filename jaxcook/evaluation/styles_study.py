@@ -17,7 +17,7 @@ import jax
 import numpy as np
 
 from jaxcook.agents.loading import checkpoint_paths, load_policies
-from jaxcook.agents.play import play_both_seats
+from jaxcook.agents.play import over_pairs, play
 from jaxcook.agents.policy import BCPolicy, NetworkPolicy
 from jaxcook.env import make_params
 from jaxcook.evaluation.crossplay import EvalError
@@ -54,8 +54,10 @@ def partner_scores(run_dir: str | Path, partner_ckpt: str | Path, layout: str, g
 def _seed_scores(env_params, agent, stacked, partner, partner_params, keys, games: int):
     """[S, 2, games]: each seed's agent with the partner, both seatings; one program per (policies, shapes), so
     every run of a study (they share a network) with every partner model of one shape reuses it."""
-    return jax.vmap(lambda p, k: play_both_seats(env_params, agent, p, partner, partner_params, k, games))(stacked,
-                                                                                                            keys)
+    def one(pa, pb, seat, k):
+        return play(env_params, agent, pa, partner, pb, k, games, seat).sparse_return
+
+    return over_pairs(one, stacked, jax.tree.map(lambda x: x[None], partner_params), keys[:, None])[:, 0]
 
 
 def _stat(x) -> tuple[float, float]:

@@ -270,19 +270,39 @@ def human_style_counts(transitions, source: str = "human", rules: str = "2019",
     """The style table of one layout's recorded trials (a :class:`~jaxcook.human.data.LayoutTransitions`):
     every recorded step is replayed through the jaxcook transition (jitted, vmapped over all rows) to read its
     events, and the per-step counters are summed per trial (``jax.ops.segment_sum``)."""
-    layout = canonical_name(transitions.layout)
-    n = len(transitions)
-    if n == 0:
-        raise StyleDataError(f"no recorded steps on {layout}")
-    ids, segment = np.unique(transitions.trial, return_inverse=True)
-    params = make_params(layout, rules)
-    counts = np.asarray(replayed_counts(state_from_arrays(transitions.states), jnp.asarray(transitions.actions),
-                                        jnp.asarray(segment, jnp.int32), params, num_segments=len(ids))[0])
-    score = np.zeros(len(ids), np.float32)
-    np.add.at(score, segment, transitions.rewards)
-    table = _table(source, layout, ids, counts, score)
-    _check_steps(table.counts, [f"{source} trial {g} on {layout}" for g in table.game], min_steps)
-    return table
+    return _style_counts([(source, transitions)], rules, min_steps)[0]
+
+
+def _style_counts(parts: Sequence[tuple[str, object]], rules: str, min_steps: int) -> list[StyleTable]:
+    """:func:`human_style_counts` of several recordings of one layout (e.g. both splits), their steps replayed
+    in one call (one compiled program per layout, not per recording); one table per part, in order."""
+    layout = canonical_name(parts[0][1].layout)
+    if {canonical_name(t.layout) for _, t in parts} != {layout}:
+        raise StyleDataError(f"recordings of several layouts in one replay: {[t.layout for _, t in parts]}")
+    for source, t in parts:
+        if len(t) == 0:
+            raise StyleDataError(f"no recorded steps on {layout}" + (f" ({source})" if len(parts) > 1 else ""))
+    ids, segments, offset = [], [], 0
+    for _, t in parts:
+        i, seg = np.unique(t.trial, return_inverse=True)
+        ids.append(i)
+        segments.append(seg + offset)
+        offset += len(i)
+    fields = parts[0][1].states.keys()
+    states = {k: np.concatenate([t.states[k] for _, t in parts]) for k in fields}
+    actions = np.concatenate([t.actions for _, t in parts])
+    counts = np.asarray(replayed_counts(state_from_arrays(states), jnp.asarray(actions),
+                                        jnp.asarray(np.concatenate(segments), jnp.int32), make_params(layout, rules),
+                                        num_segments=offset)[0])
+    tables, start = [], 0
+    for (source, t), i, seg in zip(parts, ids, segments):
+        score = np.zeros(len(i), np.float32)
+        np.add.at(score, seg - start, t.rewards)
+        table = _table(source, layout, i, counts[start:start + len(i)], score)
+        _check_steps(table.counts, [f"{source} trial {g} on {layout}" for g in table.game], min_steps)
+        tables.append(table)
+        start += len(i)
+    return tables
 
 
 def _table(source: str, layout: str, games: np.ndarray, counts: np.ndarray, score: np.ndarray) -> StyleTable:
@@ -307,7 +327,13 @@ def human_style_table(data, source: str | None = None, layouts: Sequence[str] | 
 def human_styles(splits: Sequence[str] = ("train", "test"), data_dir=None, cache_dir=None) -> StyleTable:
     """Every player of the published human-data splits (see :func:`jaxcook.human.data.load_human_data`)."""
 
-    return StyleTable.concat([human_style_table(load_human_data(s, data_dir, cache_dir)) for s in splits])
+    data = [load_human_data(s, data_dir, cache_dir) for s in splits]
+    by_layout: dict[str, list] = {}
+    for d in data:  # each layout's recordings of every split, replayed together
+        for name in d.layouts:
+            by_layout.setdefault(name, []).append((f"human:{d.split}", d[name]))
+    tables = {name: iter(_style_counts(parts, "2019", MIN_STEPS)) for name, parts in by_layout.items()}
+    return StyleTable.concat([next(tables[name]) for d in data for name in d.layouts])  # split by split, as read
 
 
 def play_style_counts(params: EnvParams, policy_a, params_a, policy_b, params_b, key, num_games: int,
