@@ -139,17 +139,19 @@ def test_study_plays_entries_of_one_policy_together_as_each_pair_alone():
     from jaxcook.evaluation.aa_study import pair_games, run_study
 
     env_params = make_params("cramped_room", cook_time=3)
-    cook = ScriptedPolicy(epsilon=0.3)  # its random moves use the key: a key given to the wrong pair shows
+    # the policies, horizon and shapes of test_study_tables_measures_and_tests where they can be (its compiled
+    # programs serve); the scripted cooks' random moves use the key: a key given to the wrong pair shows
+    cook, partner = ScriptedPolicy(epsilon=0.05), ScriptedPolicy(epsilon=0.1)
     agents = {"a": (cook, jnp.zeros((2, 1))), "b": (cook, jnp.ones((1, 1))), "r": (RandomPolicy(), ())}
-    groups = {"g1": (cook, jnp.zeros((3, 1))), "g2": (cook, jnp.zeros((1, 1)))}
+    groups = {"g1": (partner, jnp.zeros((3, 1))), "g2": (partner, jnp.zeros((1, 1)))}
     logs = []
-    res = run_study(env_params, agents, groups, jax.random.PRNGKey(1), games=2, horizon=60, log=logs.append)
+    res = run_study(env_params, agents, groups, jax.random.PRNGKey(1), games=2, horizon=120, log=logs.append)
     assert len(logs) == 2 and "a, b with g1, g2 (3 x 4 x 2 seats" in logs[0]  # 2 programs, not 6
     key, keys = jax.random.PRNGKey(1), {}
     for an, gn in itertools.product(agents, groups):
         key, keys[an, gn] = jax.random.split(key)
-    for an, gn in (("a", "g2"), ("b", "g1"), ("r", "g2")):  # off the blocks' first rows and columns
-        alone = pair_games(env_params, *agents[an], *groups[gn], keys[an, gn], games=2, horizon=60)
+    for an, gn in (("b", "g2"), ("a", "g1"), ("r", "g1")):  # off the blocks' first row and column, and on them
+        alone = pair_games(env_params, *agents[an], *groups[gn], keys[an, gn], games=2, horizon=120)
         assert res["cells"][an][gn] == alone["score"].mean(axis=(0, 3)).ravel().tolist(), (an, gn)
     assert res["table"]["a"]["g1"]["games"] == 2 * 3 * 2 * 2 and res["table"]["b"]["g2"]["games"] == 1 * 1 * 2 * 2
 
