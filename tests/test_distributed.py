@@ -29,8 +29,9 @@ ROOT = Path(__file__).resolve().parents[1]
 SELFPLAY = ROOT / "train" / "selfplay.py"
 TINY = ("XXPXX", "O1  S", "XXD2X", "XXXXX")
 # 2 seeds x 2 updates of 8 envs x 100 steps, a checkpoint after each update; shaped rewards flow from the first
-# update, so equal shaped sums mean equal trajectories
-ARGS = ["--layout", "\n".join(TINY), "--num-envs", "8", "--rollout-len", "100", "--horizon", "100",
+# update, so equal shaped sums mean equal trajectories; the smaller featurized62 observation compiles faster
+ARGS = ["--layout", "\n".join(TINY), "--obs", "featurized62", "--num-envs", "8", "--rollout-len", "100",
+        "--horizon", "100",
         "--total-env-steps", "1600", "--num-minibatches", "2", "--update-epochs", "1", "--hidden", "8",
         "--cook-time", "3", "--checkpoint-fractions", "0.5,1.0", "--chunk-updates", "1", "--seeds", "2",
         "--eval-games", "2"]
