@@ -98,6 +98,11 @@ def play_both_seats(params: EnvParams, policy_a: Policy, params_a, policy_b: Pol
                                          horizon).sparse_return)(jnp.arange(2), jax.random.split(key))
 
 
+# one compiled game loop per (policy pair, games, horizon) and parameter shapes: every caller with equal (static,
+# hashable) policies reuses it, e.g. each BC model of one architecture evaluated after training
+jit_play_both_seats = jax.jit(play_both_seats, static_argnames=("policy_a", "policy_b", "num_games", "horizon"))
+
+
 def over_pairs(one, stacked_a, stacked_b, keys: jax.Array):
     """``one(params_a, params_b, seat_a, key)`` for every member of ``stacked_a`` with every member of
     ``stacked_b`` in both seatings: outputs with a leading ``[A, P, 2]``.

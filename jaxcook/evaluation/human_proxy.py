@@ -21,7 +21,7 @@ import jax
 import numpy as np
 
 from jaxcook.agents.loading import checkpoint_paths, load_policies
-from jaxcook.agents.play import play_both_seats
+from jaxcook.agents.play import jit_play_both_seats, play_both_seats
 from jaxcook.agents.policy import BCPolicy, NetworkPolicy
 from jaxcook.env import make_params
 from jaxcook.evaluation.crossplay import EvalError
@@ -56,10 +56,6 @@ def _game_stat(returns: np.ndarray) -> tuple[float, float]:
     return float(r.mean()), float(r.std(ddof=1) / np.sqrt(r.size))
 
 
-# one compiled game loop per (policy pair, games): every BC model of a network shape shares it
-_play_both_seats = jax.jit(play_both_seats, static_argnames=("policy_a", "policy_b", "num_games", "horizon"))
-
-
 def _load_bc_pair(layout: str, bc_root: str | Path, stuck_time: int):
     """(BC_train policy, params, H_proxy policy, params) of one layout under ``bc_root``."""
     net_bc, bc_train, meta_tr = load_bc(bc_model_dir(bc_root, layout, "train") / "model.ckpt", layout=layout)
@@ -76,7 +72,7 @@ def bc_pairings(layout: str, bc_root: str | Path, games: int = 100, seed: int = 
     bc_pol, bc_train, h_pol, h_proxy = pair if pair is not None else _load_bc_pair(layout, bc_root, stuck_time)
     env_params = make_params(layout, "2019")
     keys = jax.random.split(jax.random.PRNGKey(seed), 8)
-    play = lambda pa, a, pb, b, k: np.asarray(_play_both_seats(env_params, pa, a, pb, b, k, games))
+    play = lambda pa, a, pb, b, k: np.asarray(jit_play_both_seats(env_params, pa, a, pb, b, k, games))
     bc_h = play(bc_pol, bc_train, h_pol, h_proxy, keys[3])
     return {"BC+H_proxy idx0": _game_stat(bc_h[0]), "BC+H_proxy idx1": _game_stat(bc_h[1]),
             "BC_train+BC_train": _game_stat(play(bc_pol, bc_train, bc_pol, bc_train, keys[4])),

@@ -14,6 +14,7 @@ stopping and the progress line. A trained model plays through :class:`~jaxcook.a
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import time
 from collections.abc import Callable
@@ -26,7 +27,7 @@ import numpy as np
 import optax
 
 from jaxcook.agents.networks import ACTIVATIONS, make_network
-from jaxcook.agents.play import play_both_seats
+from jaxcook.agents.play import jit_play_both_seats
 from jaxcook.agents.policy import BCPolicy
 from jaxcook.env import Overcooked, make_params
 from jaxcook.env.interop import state_from_arrays
@@ -121,16 +122,23 @@ class BCDataset:
 
 
 def featurize_states(states: dict, layout: str, obs: str, rules: str = "2019", chunk: int = 8192) -> np.ndarray:
-    """float32 [N, 2, D]: both players' featurized observations of recorded states (jitted, in chunks)."""
-    env = Overcooked(obs=obs, obs_dtype=jnp.float32)
+    """float32 [N, 2, D]: both players' featurized observations of recorded states (jitted, in chunks of
+    ``chunk`` rows, the last one padded: one compiled program per layout and observation)."""
     params = make_params(layout, rules)
-    fn = jax.jit(jax.vmap(env.observe, in_axes=(0, None)))
     n = len(states["time"])
     out = []
     for start in range(0, n, chunk):
         part = {k: v[start:start + chunk] for k, v in states.items()}
-        out.append(np.asarray(fn(state_from_arrays(part), params)))
+        rows = len(part["time"])
+        if rows < chunk:  # pad by repeating the last row; its observations are dropped
+            part = {k: np.concatenate([v, np.repeat(v[-1:], chunk - rows, axis=0)]) for k, v in part.items()}
+        out.append(np.asarray(_observe_rows(state_from_arrays(part), params, obs=obs))[:rows])
     return np.concatenate(out) if out else np.zeros((0, 2, 0), np.float32)
+
+
+@functools.partial(jax.jit, static_argnames="obs")
+def _observe_rows(states, params, obs: str):
+    return jax.vmap(Overcooked(obs=obs, obs_dtype=jnp.float32).observe, in_axes=(0, None))(states, params)
 
 
 def bc_dataset(transitions: LayoutTransitions, obs: str = "featurized62", rules: str = "2019") -> BCDataset:
@@ -352,8 +360,8 @@ def train_bc_job(layout: str, split: str, root: str | Path, config: BCConfig = B
     paths = save_bc(result, data, out, split=split)
     policy = BCPolicy(result.network, obs=config.obs)
     env_params = make_params(layout, config.rules)
-    ret = np.asarray(jax.jit(lambda k: play_both_seats(env_params, policy, result.params, policy, result.params,
-                                                       k, eval_games))(jax.random.PRNGKey(config.seed)))
+    ret = np.asarray(jit_play_both_seats(env_params, policy, result.params, policy, result.params,
+                                         jax.random.PRNGKey(config.seed), eval_games))
     i = result.best_epoch - 1
     summary = {"layout": data.layout, "data": source, "config": cfg, "samples": len(data),
                "epochs_run": len(result.history["val_loss"]), "kept_epoch": result.best_epoch,
