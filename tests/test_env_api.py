@@ -67,17 +67,17 @@ def test_autoreset_resets_only_finished_envs_and_keeps_final_state():
     env = Overcooked()
     params = make_params("cramped_room", horizon=5)
     keys = jax.random.split(KEY, 3)
-    _, state = jax.vmap(env.reset, in_axes=(0, None))(keys, params)
+    _, state = jax.jit(jax.vmap(env.reset, in_axes=(0, None)))(keys, params)  # jitted: eager runs op by op
     state = state.replace(time=jnp.array([0, 3, 4], jnp.int32))  # env 2 finishes on this step
     acts = jnp.array([[1, 1], [4, 4], [1, 4]], jnp.int32)
-    obs, nxt, reward, done, info = jax.vmap(env.step, in_axes=(0, 0, 0, None))(keys, state, acts, params)
+    obs, nxt, reward, done, info = jax.jit(jax.vmap(env.step, in_axes=(0, 0, 0, None)))(keys, state, acts, params)
     assert done.tolist() == [False, False, True]
     assert nxt.time.tolist() == [1, 4, 0]
     assert info.final_state.time.tolist() == [1, 4, 5]
     np.testing.assert_array_equal(np.asarray(nxt.pos[2]), np.asarray(params.layout.start_pos))
-    final_obs = jax.vmap(env.final_observation, in_axes=(0, None))(info, params)
+    final_obs = jax.jit(jax.vmap(env.final_observation, in_axes=(0, None)))(info, params)
     assert final_obs.shape == obs.shape
-    fresh_obs, fresh = env.reset(KEY, params)
+    fresh_obs, fresh = jax.jit(env.reset)(KEY, params)
     np.testing.assert_array_equal(np.asarray(obs[2]), np.asarray(fresh_obs))
     assert int(nxt.event_counts[2].sum()) == 0 and float(nxt.sparse_return[2]) == 0.0
 
@@ -89,18 +89,18 @@ def test_step_with_final_observation_equals_step_and_final_observation(random_st
     env = Overcooked(obs="featurized96", random_start=random_start)
     params = make_params("cramped_room", horizon=5)
     keys = jax.random.split(KEY, 3)
-    _, state = jax.vmap(env.reset, in_axes=(0, None))(keys, params)
-    state = state.replace(time=jnp.array([0, 3, 4], jnp.int32))  # env 2 finishes on this step
     acts = jnp.array([[1, 1], [4, 4], [1, 5]], jnp.int32)
 
-    @jax.jit
-    def both(keys, state, acts):
+    @jax.jit  # one program, the reset in it (run eagerly, the featurized reset is compiled op by op)
+    def both(keys, acts):
+        _, state = jax.vmap(env.reset, in_axes=(0, None))(keys, params)
+        state = state.replace(time=jnp.array([0, 3, 4], jnp.int32))  # env 2 finishes on this step
         want = jax.vmap(env.step, in_axes=(0, 0, 0, None))(keys, state, acts, params)
         final = jax.vmap(env.final_observation, in_axes=(0, None))(want[4], params)
         got = jax.vmap(env.step_with_final_observation, in_axes=(0, 0, 0, None))(keys, state, acts, params)
         return (*want, final), got
 
-    want, got = both(keys, state, acts)
+    want, got = both(keys, acts)
     assert np.asarray(got[3]).tolist() == [False, False, True]
     for w, g in zip(jax.tree.leaves(want), jax.tree.leaves(got)):
         np.testing.assert_array_equal(w, g)
@@ -195,13 +195,13 @@ def test_out_of_range_actions_inside_jit_are_stay():
 def test_random_start_option():
     env = Overcooked(random_start=True)
     params = make_params("counter_circuit")
-    _, states = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(KEY, 64), params)
+    _, states = jax.jit(jax.vmap(env.reset, in_axes=(0, None)))(jax.random.split(KEY, 64), params)
     pos = np.asarray(states.pos)
     terrain = np.asarray(params.layout.terrain)
     assert (terrain[pos[..., 1], pos[..., 0]] == 0).all()
     assert (pos[:, 0] != pos[:, 1]).any(axis=-1).all()
     assert len({tuple(p) for p in pos[:, 0]}) > 5 and len(set(np.asarray(states.dir).ravel().tolist())) == 4
-    _, fixed = Overcooked().reset(KEY, params)
+    _, fixed = jax.jit(Overcooked().reset)(KEY, params)
     assert np.asarray(fixed.pos).tolist() == [[3, 3], [3, 1]] and np.asarray(fixed.dir).tolist() == [0, 0]
 
 
