@@ -18,6 +18,16 @@ class PolicyLoadError(ValueError):
     """Checkpoints that are missing or cannot be loaded together."""
 
 
+def params_template(network, obs: str, layout: str, rules: str = "2019", dtype=None):
+    """The structure, shapes and dtypes of ``network``'s params for one player's observation ``obs`` on
+    ``layout`` (a checkpoint template), from shapes alone: ``jax.eval_shape`` computes nothing (an eager reset and
+    init would run op by op, seconds of tiny compiles). ``dtype``: the observation's dtype the network was
+    built for (default: the environment's)."""
+    o, _ = jax.eval_shape(Overcooked(obs=obs).reset, jax.random.PRNGKey(0), make_params(layout, rules))
+    one = jax.ShapeDtypeStruct((1,) + o.shape[1:], dtype or o.dtype)  # one player's observation, batch of 1
+    return jax.eval_shape(network.init, jax.random.PRNGKey(0), one)
+
+
 def checkpoint_paths(run_dirs: Sequence[str | Path], final_only: bool = False) -> list[Path]:
     out = []
     for d in run_dirs:
@@ -41,12 +51,7 @@ def load_policies(paths: Sequence[Path]):
             if m.get(key) != first.get(key):
                 raise PolicyLoadError(f"{p}: {key}={m.get(key)!r} differs from {paths[0]}: {first.get(key)!r}")
     network = make_network(first["network"], hidden=tuple(first["hidden"]))
-    env = Overcooked(obs=first["obs"])
-    params0 = make_params(first["layout"], first["rules"])
-    # the params' structure from shapes alone (an eager reset and init run op by op: seconds of tiny compiles)
-    obs, _ = jax.eval_shape(env.reset, jax.random.PRNGKey(0), params0)
-    one = jax.ShapeDtypeStruct((1,) + obs.shape[1:], obs.dtype)  # one player's observation, batch of 1
-    template = jax.eval_shape(network.init, jax.random.PRNGKey(0), one)
+    template = params_template(network, first["obs"], first["layout"], first["rules"])
     trees = [load_checkpoint(p, template=template)[0] for p in paths]
     names = [f"{Path(p).parents[1].name}/{p.stem}" for p in paths]
     return names, jax.tree.map(lambda *x: jnp.stack(x), *trees), network, first

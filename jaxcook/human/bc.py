@@ -26,6 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from jaxcook.agents.loading import params_template
 from jaxcook.agents.networks import ACTIVATIONS, make_network
 from jaxcook.agents.play import jit_play_both_seats
 from jaxcook.agents.policy import BCPolicy
@@ -286,10 +287,7 @@ def load_bc(path: str | Path, layout: str | None = None):
 
         raise CheckpointError(f"{path}: not a BC checkpoint (kind={meta.get('kind')!r})")
     network = make_network("bc", hidden=tuple(meta["hidden"]), activation=meta.get("activation", "relu"))
-    # shapes only (jax.eval_shape): an eager reset and init would run op by op, seconds of tiny compiles
-    obs = jax.eval_shape(Overcooked(obs=meta["obs"]).reset, jax.random.PRNGKey(0), make_params(meta["layout"]))[0]
-    one = jax.ShapeDtypeStruct((1, obs.shape[-1]), jnp.float32)
-    template = jax.eval_shape(network.init, jax.random.PRNGKey(0), one)
+    template = params_template(network, meta["obs"], meta["layout"], dtype=jnp.float32)
     params, meta = load_checkpoint(path, template=template, expect={"layout": layout} if layout else None)
     return network, params, meta
 

@@ -161,17 +161,24 @@ def _quiet(_: str) -> None:
     pass
 
 
+def _seed_chunk(chunk, placed):
+    """The chunk vmapped over seeds, jitted (the update count static); the state comes out with the shardings
+    ``placed`` (a sharding or a tree of them) as it went in, so every chunk of a run uses one compiled program,
+    or as XLA leaves it (None)."""
+
+    def chunk_all(ts, k, partner_params):
+        ts, m, ck = jax.vmap(chunk, in_axes=(0, None, None))(ts, k, partner_params)
+        return (ts if placed is None else jax.lax.with_sharding_constraint(ts, placed)), m, ck
+
+    return jax.jit(chunk_all, static_argnums=1)
+
+
 def _build_programs(config: PPOConfig, partner: PartnerSpec | None, eval_games: int, one_device: bool):
     """The run's jitted programs: (vmapped init, chunk, network, vmapped chunk, self-play evaluation).
     ``one_device``: the chunk's state comes out committed to the one device's mesh, as
     :func:`~jaxcook.rl.sharding.shard_train_state` put it in (so the next chunk does not compile again)."""
     init, chunk, network = make_train(config, partner)
-
-    def chunk_all(ts, k, partner_params):
-        ts, m, ck = jax.vmap(chunk, in_axes=(0, None, None))(ts, k, partner_params)
-        return (jax.lax.with_sharding_constraint(ts, replicated_sharding()) if one_device else ts), m, ck
-
-    chunk_v = jax.jit(chunk_all, static_argnums=1)
+    chunk_v = _seed_chunk(chunk, replicated_sharding() if one_device else None)
     env = Overcooked(obs=config.obs)
     env_params = make_params(config.layout, config.rules, horizon=config.horizon, cook_time=config.cook_time)
     eval_fn = jax.jit(jax.vmap(lambda p, k: play_games(env, env_params, network, p, network, p, k, eval_games, 0,
@@ -273,12 +280,7 @@ def train_population(
             over = f" ({processes} processes)" if processes > 1 else ""
             log(f"sharding over {jax.device_count()} devices{over} by {how}")
     placed = jax.tree.map(lambda x: x.sharding, ts) if shard and not finished else None
-
-    def chunk_placed(ts, k, partner_params):  # the state leaves as it came: one compile for every chunk
-        ts, m, ck = jax.vmap(chunk, in_axes=(0, None, None))(ts, k, partner_params)
-        return jax.lax.with_sharding_constraint(ts, placed), m, ck
-
-    chunk_v = chunk_plain if placed is None or one_device else jax.jit(chunk_placed, static_argnums=1)
+    chunk_v = chunk_plain if placed is None or one_device else _seed_chunk(chunk, placed)
     eval_keys = jnp.stack([jax.random.PRNGKey(1000 + s) for s in seeds]) if partner is None else None
 
     def save_chunk(ck, host_ts, done, wall):  # the lead: kept checkpoints, metrics, state, curve
