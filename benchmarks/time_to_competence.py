@@ -38,22 +38,55 @@ class BenchError(ValueError):
     pass
 
 
-def _jaxcook_worker(seeds: int, seed: int, layout: str, chunk: int, max_env_steps: int | None) -> dict:
+def _overrides(pairs: list[str]) -> dict:
+    """``KEY=VALUE`` PPO config overrides (``--set hidden=64,64``), typed as the config's fields are."""
+    import dataclasses
+
+    from jaxcook.rl.ppo import PPOConfig
+
+    fields = {f.name: f.default for f in dataclasses.fields(PPOConfig)}
+    out = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        key = key.strip().replace("-", "_")
+        if not sep or key not in fields:
+            raise BenchError(f"--set takes KEY=VALUE with KEY a PPO config field, got {pair!r}")
+        default = fields[key]
+        try:
+            if isinstance(default, bool):
+                out[key] = value.lower() in ("1", "true", "yes")
+            elif isinstance(default, tuple):
+                out[key] = tuple(type(default[0])(float(v) if isinstance(default[0], int) else v)
+                                 for v in value.split(","))
+            else:
+                out[key] = type(default)(float(value)) if isinstance(default, int) else type(default)(value)
+        except ValueError:
+            raise BenchError(f"--set {pair!r}: {value!r} is not a {type(default).__name__}") from None
+    return out
+
+
+def _jaxcook_worker(seeds: int, seed: int, layout: str, chunk: int, max_env_steps: int | None,
+                    overrides: dict) -> dict:
     import jax
     import jax.numpy as jnp
 
-    from jaxcook.rl.ppo import make_train, ppo_config
+    from jaxcook.rl.ppo import make_train, ppo_config, program_options
+    from jaxcook.rl.runs import compile_ahead
 
-    overrides = {"total_env_steps": max_env_steps} if max_env_steps else {}
+    overrides = {**overrides, **({"total_env_steps": max_env_steps} if max_env_steps else {})}
     cfg = ppo_config(layout=layout, **overrides)
     t0 = time.perf_counter()
     init, train_chunk, _ = make_train(cfg)
     keys = jnp.stack([jax.random.PRNGKey(seed + s) for s in range(seeds)])
-    ts = jax.jit(jax.vmap(init))(keys)
-    step = jax.jit(jax.vmap(train_chunk, in_axes=(0, None, None)), static_argnums=1)
+    init_v = jax.jit(jax.vmap(init), compiler_options=program_options("init"))  # as train_population's programs
+    step = jax.jit(jax.vmap(train_chunk, in_axes=(0, None, None)), static_argnums=1,
+                   compiler_options=program_options("chunk"))
+    n = max(c for c in range(1, chunk + 1) if cfg.num_updates % c == 0)  # equal chunks: one compile
+    ahead = compile_ahead([(step, jax.eval_shape(init_v, keys), n, None)])  # as train_population does
+    ts = init_v(keys)
+    ahead.join()
     steps, returns, wall = [], [], []
     done = 0
-    n = max(c for c in range(1, chunk + 1) if cfg.num_updates % c == 0)  # equal chunks: one compile
     while done < cfg.num_updates:
         ts, m, _ = step(ts, n, None)
         r = np.asarray(m["episode_return"])  # [seeds, n]
@@ -140,7 +173,10 @@ def main(argv=None):
     p.add_argument("--population", type=nonnegative_int, default=5,
                    help="seeds of the vmapped population run (0: none; default: %(default)s)")
     p.add_argument("--layout", default="cramped_room")
-    p.add_argument("--chunk-updates", type=positive_int, default=2, help="jaxcook updates per jitted call")
+    p.add_argument("--chunk-updates", type=positive_int, default=10,
+                   help="jaxcook updates per jitted call, as train/fcp.py's default (default: %(default)s)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="a jaxcook PPO config field other than its default (repeatable), e.g. --set hidden=64,64")
     p.add_argument("--max-env-steps", type=positive_int, default=None,
                    help="cut both budgets to this many env steps (default: each trainer's own)")
     p.add_argument("--out", default="benchmarks/results/time_to_competence")
@@ -153,7 +189,8 @@ def main(argv=None):
         raise BenchError("--worker is internal (a run of the benchmark in its own process)")
     if a.worker:
         if a.worker == "jaxcook":
-            res = _jaxcook_worker(a.worker_seeds, a.worker_seed, a.layout, a.chunk_updates, a.max_env_steps)
+            res = _jaxcook_worker(a.worker_seeds, a.worker_seed, a.layout, a.chunk_updates, a.max_env_steps,
+                                  _overrides(a.set))
         else:
             res = _ippo_worker(a.jaxmarl_repo, a.worker_seed, a.layout, a.max_env_steps)
         Path(a.worker_out).write_text(json.dumps(res))
@@ -165,9 +202,10 @@ def main(argv=None):
         from peers.jaxmarl_ippo_script import read_config
 
         read_config(a.jaxmarl_repo)  # the script and its config are there, before anything runs
+    _overrides(a.set)  # a bad --set fails here, before anything runs
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    common = ["--layout", a.layout, "--chunk-updates", str(a.chunk_updates)]
+    common = ["--layout", a.layout, "--chunk-updates", str(a.chunk_updates)] + [f"--set={x}" for x in a.set]
     common += ["--max-env-steps", str(a.max_env_steps)] if a.max_env_steps else []
     runs: dict[str, list] = {"jaxcook": [], "ippo": [], "population": []}
     for s in range(a.seeds):

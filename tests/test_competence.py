@@ -32,3 +32,12 @@ def test_the_benchmark_refuses_a_checkout_without_the_ippo_script(tmp_path, caps
                      one_line=True)
         assert says in last
         assert not (tmp_path / "out").exists()  # refused before anything ran or was written
+
+
+def test_the_benchmark_refuses_a_bad_config_override(tmp_path, capsys):
+    for bad, says in (("learning_rate=1e-3", "KEY a PPO config field"), ("num_envs=many", "is not a int"),
+                      ("hidden", "KEY=VALUE")):
+        last = fails("benchmarks/time_to_competence.py", ["--no-peer", "--set", bad, "--out", str(tmp_path / "out")],
+                     capsys, one_line=True)
+        assert says in last
+        assert not (tmp_path / "out").exists()

@@ -283,7 +283,7 @@ def test_one_process_helpers_are_the_identity():
 
 
 def test_progress_and_report_lines_say_what_they_show():
-    cfg = ppo_config(num_envs=4, rollout_len=50, total_env_steps=4 * 50 * 10, num_minibatches=4)
+    cfg = ppo_config(num_envs=4, rollout_len=50, total_env_steps=4 * 50 * 10, num_minibatches=5)
     m = {"episode_return": np.array([[1.0, 2.5], [3.0, 4.25]]), "self_play_chance": np.array([[1.0, 0.4]] * 2)}
     line = progress_line("selfplay", 2, cfg, m, False, 1234.0, 75.0, 300.0)
     assert line.startswith("[selfplay] update 2/10 | 400/2,000 env steps | return per seed 2.5 4.2 (sparse")

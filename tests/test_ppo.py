@@ -93,8 +93,18 @@ def test_config_errors_name_the_key():
         ppo_config(network="cnn", obs="featurized96")
 
 
+def test_chunks_divide_the_run_so_every_chunk_is_one_program():
+    from jaxcook.rl.runs import even_chunk
+
+    assert even_chunk(625, 25) == 25 and even_chunk(750, 25) == 25 and even_chunk(60, 12) == 12
+    assert even_chunk(10, 4) == 2  # 4 and 3 do not divide 10; 2 is still at least half of 4
+    assert even_chunk(14, 10) == 7 and even_chunk(7, 10) == 7
+    assert even_chunk(13, 10) == 10  # a prime: no divisor near 10, the last chunk is shorter
+    assert even_chunk(3, 25) == 25  # fewer updates than half a chunk: one chunk of all of them
+
+
 def test_checkpoint_schedule_keeps_the_final_update():
-    cfg = ppo_config(num_envs=4, rollout_len=50, total_env_steps=4 * 50 * 10, num_minibatches=4)
+    cfg = ppo_config(num_envs=4, rollout_len=50, total_env_steps=4 * 50 * 10, num_minibatches=5)
     assert cfg.num_updates == 10 and cfg.checkpoint_updates == (2, 4, 7, 9)
 
 
@@ -145,7 +155,7 @@ def test_checkpoint_errors(tmp_path):
 TINY = ("XXPXX", "O1  S", "XXD2X", "XXXXX")  # onion, pot, dish and window around three cells
 TINY_CFG = dict(layout="\n".join(TINY), num_envs=8, rollout_len=100, horizon=100, total_env_steps=8 * 100 * 60,
                 num_minibatches=4, update_epochs=4, lr=3e-3, shaping_horizon=8 * 100 * 40, hidden=(32, 32),
-                cook_time=3, checkpoint_fractions=(0.5, 1.0))
+                cook_time=3, checkpoint_fractions=(0.5, 1.0), shuffle="samples")  # as its thresholds were set
 
 
 @pytest.fixture(scope="module")
@@ -173,6 +183,24 @@ def test_rollout_restarts_each_game_at_the_horizon_in_the_start_state(tiny_run):
     jax.tree.map(np.testing.assert_array_equal, ts.env_state, ts0.env_state)
     np.testing.assert_array_equal(ts.obs, ts0.obs)
     assert not np.array_equal(ts.params["params"]["Dense_0"]["kernel"], ts0.params["params"]["Dense_0"]["kernel"])
+
+
+def test_training_return_is_each_envs_last_finished_game_when_rollouts_are_shorter_than_games():
+    """Rollouts of half a game: the first update ends no game (return 0, as before any game), the second ends
+    every game (the mean of the games' sparse returns, i.e. of both updates' sparse reward per env), and the
+    third, which ends none, still reports it rather than 0."""
+    from jaxcook.rl.ppo import make_train
+
+    cfg = ppo_config(layout="\n".join(TINY), num_envs=8, rollout_len=200, horizon=400, total_env_steps=8 * 200 * 3,
+                     num_minibatches=1, update_epochs=1, hidden=(8,), cook_time=3, lr=3e-3)
+    init, chunk, _ = make_train(cfg)
+    ts = jax.jit(init)(jax.random.PRNGKey(0))  # a seed whose untrained play serves a soup in these 400-step games
+    _, m, _ = jax.jit(chunk, static_argnums=1)(ts, 3)
+    ret, sparse = np.asarray(m["episode_return"]), np.asarray(m["sparse_per_game"])
+    np.testing.assert_array_equal(np.asarray(m["episodes"]), [0, 8, 0])
+    # sparse_per_game scales an update's team reward to a 400-step game: each update holds half of every game
+    assert ret[0] == 0.0 and ret[1] == (sparse[0] + sparse[1]) / 2 and ret[2] == ret[1]
+    assert ret[1] > 0, "no soup served in these games: pick another seed"
 
 
 def test_tiny_training_beats_random(tiny_run):

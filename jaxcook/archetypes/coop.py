@@ -66,7 +66,7 @@ def make_aa_agent(network, obs: str, model_params: Sequence, archetypes: np.ndar
 
 
 def train_coop_models(population_dir: str | Path, archetypes_path: str | Path, playdata_path: str | Path, config,
-                      run_dir: str | Path, seed: int = 0, chunk_updates: int = 10, log=print) -> dict:
+                      run_dir: str | Path, seed: int = 0, chunk_updates: int = 25, log=print) -> dict:
     """For each archetype: the closest population member, and a PPO agent trained against it (one resumable
     run each, ``<run_dir>/archetype{k}``). Writes and returns ``<run_dir>/coop.json``."""
 

@@ -46,8 +46,9 @@ def add_ppo_args(p: argparse.ArgumentParser, warm_up: bool = False) -> None:
                            help=f"comma-separated (default: {','.join(map(str, default))})")
         else:
             p.add_argument(flag, type=type(default), default=default, help=f"(default: {default})")
-    p.add_argument("--chunk-updates", type=int, default=10,
-                   help="updates per jitted chunk; the run is saved after each (default: %(default)s)")
+    p.add_argument("--chunk-updates", type=int, default=25,
+                   help="updates per jitted chunk, the run saved after each (a divisor of the run's updates near it "
+                        "is used, so every chunk is one compiled program) (default: %(default)s)")
 
 
 def config_from_args(args: argparse.Namespace, **overrides) -> PPOConfig:

@@ -35,7 +35,7 @@ def population_params(result: RunResult):
 
 
 def run_fcp(sp_config: PPOConfig, fcp_config: PPOConfig, seeds: int, run_dir: str | Path, *, fcp_seed: int = 0,
-            chunk_updates: int = 10, log=print, max_updates: int | None = None,
+            chunk_updates: int = 25, log=print, max_updates: int | None = None,
             eval_games: int = 32) -> tuple[RunResult, RunResult | None]:
     """Both stages; with ``max_updates`` (updates in this call, over both stages) stage 2 is ``None`` when the
     budget ends first (the runs are saved: the same call continues them)."""

@@ -38,12 +38,20 @@ class PPOConfig:
     rules: str = "2019"
     obs: str = "featurized96"
     network: str = "mlp"  # "mlp" (featurized vectors) or "cnn" (lossless grids)
-    hidden: tuple[int, ...] = (128, 128)
-    num_envs: int = 32
-    rollout_len: int = 400
-    total_env_steps: int = 2_000_000
+    # the defaults since 2026-12-21 (measured in docs/trainer.md): many small updates (16 envs x 100 steps, 40
+    # minibatches of 320 samples a rollout) reach a competent cramped_room agent in ~1/4 of the env steps the
+    # earlier 32 x 400 x (128, 128) defaults took; runs saved before keep their own config
+    hidden: tuple[int, ...] = (64, 64)
+    num_envs: int = 16
+    rollout_len: int = 100
+    total_env_steps: int = 1_000_000
     update_epochs: int = 4
-    num_minibatches: int = 8
+    num_minibatches: int = 10
+    # how each epoch deals the batch into minibatches: "steps", a permutation of the rollout's time steps, each
+    # minibatch holding every stream at rollout_len / num_minibatches of them (a sort of rollout_len keys: on CPU
+    # a sort of the whole batch costs ~10 ms an epoch at 25,600 samples); "samples", a uniform permutation of
+    # all samples (the runs saved before this field)
+    shuffle: str = "steps"
     lr: float = 1e-3
     anneal_lr: bool = True
     gamma: float = 0.99
@@ -108,6 +116,11 @@ class PPOConfig:
         if len(self.self_play_mix) != 2 or not 0 <= self.self_play_mix[0] <= self.self_play_mix[1]:
             raise ValueError(
                 f"self_play_mix is (start, end) env steps with 0 <= start <= end, got {self.self_play_mix}")
+        if self.shuffle not in SHUFFLES:
+            raise ValueError(f"unknown shuffle {self.shuffle!r}; use one of {SHUFFLES}")
+        if self.shuffle == "steps" and self.rollout_len % self.num_minibatches:
+            raise ValueError(f"shuffle='steps' deals whole time steps: num_minibatches={self.num_minibatches} must "
+                             f"divide rollout_len={self.rollout_len}")
         if self.partner_schedule not in PARTNER_SCHEDULES:
             raise ValueError(f"unknown partner_schedule {self.partner_schedule!r}; use one of {PARTNER_SCHEDULES}")
         if self.partner_schedule == "cycle" and self.partner_rounds < 2:
@@ -119,6 +132,7 @@ class PPOConfig:
 
 
 PARTNER_SCHEDULES = ("episode", "block", "cycle")
+SHUFFLES = ("samples", "steps")
 
 
 def scheduled_partner(update, num_updates: int, size: int, rounds: int) -> jax.Array:
@@ -209,6 +223,11 @@ class TrainState:
     partner_perm: jax.Array  # int32 [P]: partner of each env group this episode (partner play)
     partner_carry: Any  # the partner policy's per-env memory (partner play; () when it has none)
     self_partner: jax.Array  # bool [N]: this episode the partner seat is the learner itself (self_play_mix)
+    # float32 [N]: the sparse return of each env's last finished game (0 before its first): the training curve
+    # (``episode_return``) is its mean after each update, so an update that ends no game (a rollout shorter
+    # than the horizon) still reports the return its learner last reached, as JaxMARL's
+    # ``returned_episode_returns`` does
+    last_return: jax.Array
 
 
 def _permutation(key: jax.Array, size: int) -> jax.Array:
@@ -231,13 +250,41 @@ def shaping_factor(env_steps: jax.Array, horizon: int) -> jax.Array:
     return jnp.maximum(1.0 - env_steps.astype(jnp.float32) / horizon, 0.0)
 
 
+def program_options(part: str) -> dict:
+    """XLA options for the trainer's jitted programs (``jax.jit(..., compiler_options=...)``), on CPU only (``{}``
+    on other backends): ``"init"`` runs once, so it compiles without optimisation (3.5 -> 1.9 s); ``"chunk"``
+    (the training updates) leaves its dots to XLA's own CPU emitter instead of YNNPACK fusions (~15% less compile
+    for the same speed on these small layers). Measured in docs/trainer.md."""
+    if jax.default_backend() != "cpu":
+        return {}
+    return {"init": {"xla_backend_optimization_level": 0},
+            "chunk": {"xla_cpu_experimental_ynn_fusion_type": ""}}[part]
+
+
 def make_optimizer(config: PPOConfig) -> optax.GradientTransformation:
     total = config.num_updates * config.update_epochs * config.num_minibatches
     lr = optax.linear_schedule(config.lr, 0.0, total) if config.anneal_lr else config.lr
     return optax.chain(optax.clip_by_global_norm(config.max_grad_norm), optax.adam(lr, eps=1e-5))
 
 
+class Trainer(NamedTuple):
+    """The pure functions of one PPO config (see :func:`make_train`); ``collect`` and ``learn`` are the two halves
+    of an update (``learn(*collect(state, partner_params))`` is one update), for drivers that compile them apart."""
+
+    init: Callable
+    train_chunk: Callable
+    network: Any
+    collect: Callable
+    learn: Callable
+
+
 def make_train(config: PPOConfig, partner: PartnerSpec | None = None) -> tuple[Callable, Callable, Callable]:
+    """``(init, train_chunk, network)`` of :func:`make_trainer`."""
+    t = make_trainer(config, partner)
+    return t.init, t.train_chunk, t.network
+
+
+def make_trainer(config: PPOConfig, partner: PartnerSpec | None = None) -> Trainer:
     """PPO in self-play (``partner=None``) or against a frozen partner population. Returns
     ``(init, train_chunk, network)``:
 
@@ -292,7 +339,7 @@ def make_train(config: PPOConfig, partner: PartnerSpec | None = None) -> tuple[C
         self_partner = jnp.full((n,), mix and partner is not None)
         return TrainState(params=params, opt_state=tx.init(params), env_state=env_state, obs=obs, key=key,
                           update=jnp.int32(0), seat=seat, partner_perm=perm, partner_carry=pcarry,
-                          self_partner=self_partner)
+                          self_partner=self_partner, last_return=jnp.zeros((n,), jnp.float32))
 
     def learner_view(obs, seat):
         """[N, 2, ...] -> the learner's streams: both seats (self-play) or its seat per env."""
@@ -325,7 +372,7 @@ def make_train(config: PPOConfig, partner: PartnerSpec | None = None) -> tuple[C
                 ts.update, config.num_updates, partner.size, rounds), jnp.int32))
 
         def step(carry, _):
-            env_state, obs, key, seat, perm, pcarry, self_partner = carry
+            env_state, obs, key, seat, perm, pcarry, self_partner, last_return = carry
             key, k_act, k_env, k_partner, k_seat, k_perm = jax.random.split(key, 6)
             if mix:
                 k_partner, k_self, k_mix = jax.random.split(k_partner, 3)
@@ -370,30 +417,44 @@ def make_train(config: PPOConfig, partner: PartnerSpec | None = None) -> tuple[C
                 pcarry = policy.reset(pcarry, done)
                 if mix:
                     self_partner = jnp.where(done, jax.random.uniform(k_mix, (n,)) < p_self, self_partner)
+            last_return = jnp.where(done, info.final_state.sparse_return.astype(jnp.float32), last_return)
             stats = {"sparse": jnp.sum(info.sparse_by_player), "shaped": jnp.sum(info.shaped_by_player),
-                     "episodes": jnp.sum(done),
-                     "episode_return": jnp.sum(jnp.where(done, info.final_state.sparse_return, 0.0))}
-            return (env_state, nxt_obs, key, seat, perm, pcarry, self_partner), (tr, stats)
+                     "episodes": jnp.sum(done)}
+            return (env_state, nxt_obs, key, seat, perm, pcarry, self_partner, last_return), (tr, stats)
 
-        carry0 = (ts.env_state, ts.obs, ts.key, ts.seat, ts.partner_perm, ts.partner_carry, ts.self_partner)
+        carry0 = (ts.env_state, ts.obs, ts.key, ts.seat, ts.partner_perm, ts.partner_carry, ts.self_partner,
+                  ts.last_return)
         partner_now = ts.partner_perm[0] if sequential else jnp.int32(-1)
-        (env_state, obs, key, seat, perm, pcarry, self_partner), (traj, stats) = jax.lax.scan(
+        (env_state, obs, key, seat, perm, pcarry, self_partner, last_return), (traj, stats) = jax.lax.scan(
             step, carry0, None, length=config.rollout_len)
         last_value = apply_fn(ts.params, learner_view(obs, seat))[1]
         ts = ts.replace(env_state=env_state, obs=obs, key=key, seat=seat, partner_perm=perm, partner_carry=pcarry,
-                        self_partner=self_partner)
+                        self_partner=self_partner, last_return=last_return)
         return ts, traj, last_value, stats, (f, p_self, partner_now)
 
-    def update_step(ts: TrainState, partner_params):
-        ts, traj, last_value, stats, (f, p_self, partner_now) = rollout(ts, partner_params)
+    def collect(ts: TrainState, partner_params):
+        """One rollout: (state moved on, batch) with batch = (trajectory, last value, stats, schedule values)."""
+        ts, traj, last_value, stats, extras = rollout(ts, partner_params)
+        return ts, (traj, last_value, stats, extras)
+
+    def learn(ts: TrainState, batch):
+        """The PPO epochs on one rollout's batch: (state with new params, (metrics, params))."""
+        traj, last_value, stats, (f, p_self, partner_now) = batch
         adv, targets = gae(traj, last_value, config.gamma, config.gae_lambda)
         batch_size = config.rollout_len * s
-        flat = jax.tree.map(lambda x: x.reshape((batch_size,) + x.shape[2:]), (traj, adv, targets))
+        by_step = config.shuffle == "steps"
+        data = (traj, adv, targets)  # [T, S, ...]
+        if not by_step:
+            data = jax.tree.map(lambda x: x.reshape((batch_size,) + x.shape[2:]), data)
 
         def epoch(carry, key):
             params, opt_state = carry
-            perm = jax.random.permutation(key, batch_size)
-            mbs = jax.tree.map(lambda x: x[perm].reshape((config.num_minibatches, -1) + x.shape[1:]), flat)
+            if by_step:  # whole time steps: [T, S, ...] -> [M, T / M * S, ...]
+                perm = _permutation(key, config.rollout_len)
+                mbs = jax.tree.map(lambda x: x[perm].reshape((config.num_minibatches, -1) + x.shape[2:]), data)
+            else:
+                perm = jax.random.permutation(key, batch_size)
+                mbs = jax.tree.map(lambda x: x[perm].reshape((config.num_minibatches, -1) + x.shape[1:]), data)
 
             def minibatch(carry, mb):
                 params, opt_state = carry
@@ -409,10 +470,9 @@ def make_train(config: PPOConfig, partner: PartnerSpec | None = None) -> tuple[C
         (params, opt_state), losses = jax.lax.scan(
             epoch, (ts.params, ts.opt_state), jax.random.split(k_epochs, config.update_epochs))
         ts = ts.replace(params=params, opt_state=opt_state, key=key, update=ts.update + 1)
-        episodes = jnp.maximum(stats["episodes"].sum(), 1)
         metrics = {
             "env_steps": ts.update * config.steps_per_update,
-            "episode_return": stats["episode_return"].sum() / episodes,
+            "episode_return": jnp.mean(ts.last_return),
             "episodes": stats["episodes"].sum(),
             "sparse_per_game": stats["sparse"].sum() * config.horizon / config.steps_per_update,
             "shaped_per_game": stats["shaped"].sum() * config.horizon / config.steps_per_update,
@@ -422,6 +482,9 @@ def make_train(config: PPOConfig, partner: PartnerSpec | None = None) -> tuple[C
             **jax.tree.map(jnp.mean, losses),
         }
         return ts, (metrics, params)
+
+    def update_step(ts: TrainState, partner_params):
+        return learn(*collect(ts, partner_params))
 
     def train_chunk(ts: TrainState, num_updates: int, partner_params=None):
         if (partner_params is None) != self_play:
@@ -435,4 +498,4 @@ def make_train(config: PPOConfig, partner: PartnerSpec | None = None) -> tuple[C
         ckpts = jax.tree.map(lambda p: p[jnp.clip(idx, 0, num_updates - 1)], params_seq)
         return ts, metrics, {"params": ckpts, "mask": inside, "update": ckpt_updates}
 
-    return init, train_chunk, network
+    return Trainer(init, train_chunk, network, collect, learn)

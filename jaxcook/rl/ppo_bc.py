@@ -40,7 +40,7 @@ def bc_partners(paths: Sequence[str | Path], layout: str, stuck_time: int = 3) -
 
 
 def run_ppo_bc(config: PPOConfig, seeds: Sequence[int], run_dir: str | Path, bc_paths: Sequence[str | Path], *,
-               stuck_time: int = 3, chunk_updates: int = 10, log=print) -> RunResult:
+               stuck_time: int = 3, chunk_updates: int = 25, log=print) -> RunResult:
     partner, params, info = bc_partners(bc_paths, config.layout, stuck_time)
     if config.num_envs % partner.size and config.partner_schedule == "episode":
         raise RunError(f"num_envs={config.num_envs} must be a multiple of the {partner.size} BC partners")

@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import json
+import threading
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -23,7 +24,7 @@ from jaxcook.agents.play import play_games
 from jaxcook.env import Overcooked, make_params
 from jaxcook.io.checkpoints import CheckpointError, load_checkpoint, read_metadata, save_checkpoint
 from jaxcook.rl.distributed import agree, broadcast_tree, is_lead, on_lead, process_count, to_host
-from jaxcook.rl.ppo import PartnerSpec, PPOConfig, make_train
+from jaxcook.rl.ppo import PartnerSpec, PPOConfig, make_train, program_options
 from jaxcook.rl.sharding import replicate, replicated_sharding, shard_train_state
 
 
@@ -35,9 +36,15 @@ def config_dict(config: PPOConfig) -> dict:
     return {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(config).items()}
 
 
+# fields added since runs were first saved, at the value every run saved before them trained with (where that
+# is not the field's default)
+_BEFORE_FIELD = {"shuffle": "samples"}
+
+
 def _with_defaults(d: dict) -> dict:
-    """A saved config dict with fields added since it was written filled in at their defaults."""
-    return {**config_dict(PPOConfig()), **d}
+    """A saved config dict with fields added since it was written filled in: at the value runs trained with
+    before the field existed (``_BEFORE_FIELD``), else at the default."""
+    return {**config_dict(PPOConfig()), **_BEFORE_FIELD, **d}
 
 
 @dataclasses.dataclass
@@ -108,8 +115,9 @@ def progress_line(kind: str, done: int, config: PPOConfig, metrics: dict, partne
     else:
         what = "training games with the partners"
     return (f"[{kind}] update {done}/{config.num_updates} | {done * config.steps_per_update:,}/"
-            f"{config.num_updates * config.steps_per_update:,} env steps | return per seed {rets} (sparse per game: "
-            f"this update's {what}) | {rate:,.0f} env-steps/s | {duration(elapsed)} elapsed, ~{duration(left)} left")
+            f"{config.num_updates * config.steps_per_update:,} env steps | return per seed {rets} (sparse, each env's "
+            f"last finished game: {what}) | {rate:,.0f} env-steps/s | {duration(elapsed)} elapsed, "
+            f"~{duration(left)} left")
 
 
 def _open_run(run_dir: Path, meta: dict, config: PPOConfig, seeds: list[int], allow_finished: bool,
@@ -161,6 +169,36 @@ def _quiet(_: str) -> None:
     pass
 
 
+def even_chunk(num_updates: int, chunk_updates: int) -> int:
+    """Updates per chunk: the largest divisor of ``num_updates`` in ``[chunk_updates / 2, chunk_updates]``, so every
+    chunk is one compiled program (a shorter last chunk would compile another); ``chunk_updates`` if none is."""
+    for k in range(min(chunk_updates, num_updates), 0, -1):
+        if 2 * k < chunk_updates:
+            break
+        if num_updates % k == 0:
+            return k
+    return chunk_updates
+
+
+def compile_ahead(jobs: Sequence[tuple]) -> threading.Thread:
+    """Compile ``(jitted, *args)`` programs in a background thread, one after another (``args``: arrays or
+    ``jax.ShapeDtypeStruct``s with the shardings the real call will pass; static args as values). XLA compiles
+    without holding the GIL, so the caller's own compiles and runs go on meanwhile, and the jitted function's
+    cache serves the later call with the same signature. A job that fails is left to fail, with its error, in
+    that call. Join the thread before the process may end."""
+
+    def run():
+        for fn, *args in jobs:
+            try:
+                fn.lower(*args).compile()
+            except Exception:  # noqa: BLE001 - the real call reports it
+                pass
+
+    thread = threading.Thread(target=run, name="jaxcook-compile-ahead", daemon=True)
+    thread.start()
+    return thread
+
+
 def _seed_chunk(chunk, placed):
     """The chunk vmapped over seeds, jitted (the update count static); the state comes out with the shardings
     ``placed`` (a sharding or a tree of them) as it went in, so every chunk of a run uses one compiled program,
@@ -170,7 +208,7 @@ def _seed_chunk(chunk, placed):
         ts, m, ck = jax.vmap(chunk, in_axes=(0, None, None))(ts, k, partner_params)
         return (ts if placed is None else jax.lax.with_sharding_constraint(ts, placed)), m, ck
 
-    return jax.jit(chunk_all, static_argnums=1)
+    return jax.jit(chunk_all, static_argnums=1, compiler_options=program_options("chunk"))
 
 
 def _build_programs(config: PPOConfig, partner: PartnerSpec | None, eval_games: int, one_device: bool):
@@ -183,7 +221,7 @@ def _build_programs(config: PPOConfig, partner: PartnerSpec | None, eval_games: 
     env_params = make_params(config.layout, config.rules, horizon=config.horizon, cook_time=config.cook_time)
     eval_fn = jax.jit(jax.vmap(lambda p, k: play_games(env, env_params, network, p, network, p, k, eval_games, 0,
                                                        horizon=config.horizon)))
-    return jax.jit(jax.vmap(init)), chunk, network, chunk_v, eval_fn
+    return jax.jit(jax.vmap(init), compiler_options=program_options("init")), chunk, network, chunk_v, eval_fn
 
 
 _cached_programs = functools.lru_cache(maxsize=8)(_build_programs)
@@ -207,7 +245,7 @@ def train_population(
     *,
     partner: PartnerSpec | None = None,
     partner_params=None,
-    chunk_updates: int = 10,
+    chunk_updates: int = 25,
     eval_games: int = 32,
     allow_finished: bool = False,
     log: Callable[[str], None] = print,
@@ -246,7 +284,21 @@ def train_population(
 
     one_device = shard and not finished and jax.device_count() == 1  # shard_train_state's "none"
     init_v, chunk, network, chunk_plain, eval_fn = _programs(config, partner, eval_games, one_device)
-    ts = init_v(jnp.stack([jax.random.PRNGKey(s) for s in seeds]))
+    init_keys = jnp.stack([jax.random.PRNGKey(s) for s in seeds])
+    per_chunk = even_chunk(config.num_updates, chunk_updates)
+    eval_keys = jnp.stack([jax.random.PRNGKey(1000 + s) for s in seeds]) if partner is None else None
+    ahead = None
+    if not finished and processes == 1:  # the first chunk and the evaluation compile while init compiles and runs
+        shapes = jax.eval_shape(init_v, init_keys)
+        jobs = [(eval_fn, shapes.params, eval_keys)] if partner is None else []
+        if one_device:  # where the state will be placed: the shardings the first chunk gets
+            rep = replicated_sharding()
+            placed_shapes = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=rep), shapes)
+            pp = None if partner_params is None else jax.tree.map(
+                lambda x: jax.ShapeDtypeStruct(np.shape(x), x.dtype, sharding=rep), partner_params)
+            jobs.insert(0, (chunk_plain, placed_shapes, min(per_chunk, config.num_updates), pp))
+        ahead = compile_ahead(jobs)
+    ts = init_v(init_keys)
     state_file = run_dir / "train_state.ckpt"
     metrics_file = run_dir / "metrics.ckpt"
     pop_dir = run_dir / "population"
@@ -281,7 +333,6 @@ def train_population(
             log(f"sharding over {jax.device_count()} devices{over} by {how}")
     placed = jax.tree.map(lambda x: x.sharding, ts) if shard and not finished else None
     chunk_v = chunk_plain if placed is None or one_device else _seed_chunk(chunk, placed)
-    eval_keys = jnp.stack([jax.random.PRNGKey(1000 + s) for s in seeds]) if partner is None else None
 
     def save_chunk(ck, host_ts, done, wall):  # the lead: kept checkpoints, metrics, state, curve
         written = []
@@ -314,7 +365,7 @@ def train_population(
     done0, warm = done, None  # warm: (time, updates) after this session's first chunk (its compile)
     budget = config.num_updates if max_updates is None else min(config.num_updates, done + max_updates)
     while done < budget:
-        k = min(chunk_updates, budget - done)
+        k = min(per_chunk, budget - done)
         ts, m, ck = chunk_v(ts, k, partner_params)
         m, ck, host_ts = to_host((m, ck, ts))
         metrics = {name: np.concatenate([metrics[name], v], axis=1) if name in metrics else v for name, v in m.items()}
@@ -330,6 +381,8 @@ def train_population(
         log(progress_line(kind, done, config, metrics, partner is not None, rate, now - t0,
                           per_update * (config.num_updates - done)))
     wall = opened["wall_seconds"] + (time.time() - t0 if done > done0 else 0.0)
+    if ahead is not None:
+        ahead.join()
 
     template = jax.tree.map(lambda x: np.zeros(x.shape[1:], x.dtype), ts.params)
 

@@ -46,7 +46,7 @@ def shard_train_state(ts, num_seeds: int, num_envs: int, devices=None):
         return _put(ts, NamedSharding(mesh, P("d"))), "seeds"
     if num_envs % n == 0:
         by_env = NamedSharding(mesh, P(None, "d"))
-        env_fields = {"env_state", "obs", "seat", "partner_carry", "self_partner"}
+        env_fields = {"env_state", "obs", "seat", "partner_carry", "self_partner", "last_return"}
         placed = {field: _put(getattr(ts, field), by_env if field in env_fields else replicated)
                   for field in ts.__dataclass_fields__}
         return ts.replace(**placed), "envs"
