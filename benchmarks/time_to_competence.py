@@ -39,30 +39,13 @@ class BenchError(ValueError):
 
 
 def _overrides(pairs: list[str]) -> dict:
-    """``KEY=VALUE`` PPO config overrides (``--set hidden=64,64``), typed as the config's fields are."""
-    import dataclasses
+    """``--set KEY=VALUE`` PPO config overrides, parsed as the training scripts' flags are."""
+    from jaxcook.rl.cli import config_overrides
 
-    from jaxcook.rl.ppo import PPOConfig
-
-    fields = {f.name: f.default for f in dataclasses.fields(PPOConfig)}
-    out = {}
-    for pair in pairs:
-        key, sep, value = pair.partition("=")
-        key = key.strip().replace("-", "_")
-        if not sep or key not in fields:
-            raise BenchError(f"--set takes KEY=VALUE with KEY a PPO config field, got {pair!r}")
-        default = fields[key]
-        try:
-            if isinstance(default, bool):
-                out[key] = value.lower() in ("1", "true", "yes")
-            elif isinstance(default, tuple):
-                out[key] = tuple(type(default[0])(float(v) if isinstance(default[0], int) else v)
-                                 for v in value.split(","))
-            else:
-                out[key] = type(default)(float(value)) if isinstance(default, int) else type(default)(value)
-        except ValueError:
-            raise BenchError(f"--set {pair!r}: {value!r} is not a {type(default).__name__}") from None
-    return out
+    try:
+        return config_overrides(pairs)
+    except ValueError as e:
+        raise BenchError(f"--set takes {e}") from None
 
 
 def _jaxcook_worker(seeds: int, seed: int, layout: str, chunk: int, max_env_steps: int | None,

@@ -24,6 +24,32 @@ def _tuple_of(t: type):
     return lambda v: tuple(t(x) for x in v.split(","))
 
 
+def _field_type(default):
+    """The text -> value parser of a PPOConfig field with this default (its ``--flag``'s argparse type)."""
+    if isinstance(default, bool):
+        return lambda v: v.lower() in ("1", "true", "yes")
+    if isinstance(default, tuple):
+        return _tuple_of(type(default[0]))
+    return type(default)
+
+
+def config_overrides(pairs) -> dict:
+    """``KEY=VALUE`` texts (``hidden=64,64``) as PPOConfig field values, parsed as the field's ``--flag`` is;
+    ValueError naming the pair for an unknown key or a value of the wrong type."""
+    fields = {f.name: f.default for f in dataclasses.fields(PPOConfig)}
+    out = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        key = key.strip().replace("-", "_")
+        if not sep or key not in fields:
+            raise ValueError(f"KEY=VALUE with KEY a PPO config field, got {pair!r}")
+        try:
+            out[key] = _field_type(fields[key])(value)
+        except ValueError:
+            raise ValueError(f"{pair!r}: {value!r} is not a {type(fields[key]).__name__}") from None
+    return out
+
+
 def add_ppo_args(p: argparse.ArgumentParser, warm_up: bool = False) -> None:
     """One ``--flag`` per PPOConfig field, defaults from PPOConfig, plus ``--chunk-updates``.
 
@@ -38,14 +64,9 @@ def add_ppo_args(p: argparse.ArgumentParser, warm_up: bool = False) -> None:
                                 "itself falls linearly from 1 to 0 (default: 0,TOTAL_ENV_STEPS, the whole run; "
                                 "0,0 = the partners only)")
             continue
-        if isinstance(default, bool):
-            p.add_argument(flag, type=lambda v: v.lower() in ("1", "true", "yes"), default=default,
-                           help=f"(default: {default})")
-        elif isinstance(default, tuple):
-            p.add_argument(flag, type=_tuple_of(type(default[0])), default=default,
-                           help=f"comma-separated (default: {','.join(map(str, default))})")
-        else:
-            p.add_argument(flag, type=type(default), default=default, help=f"(default: {default})")
+        shown = ",".join(map(str, default)) if isinstance(default, tuple) else default
+        p.add_argument(flag, type=_field_type(default), default=default,
+                       help=f"{'comma-separated ' if isinstance(default, tuple) else ''}(default: {shown})")
     p.add_argument("--chunk-updates", type=int, default=25,
                    help="updates per jitted chunk, the run saved after each (a divisor of the run's updates near it "
                         "is used, so every chunk is one compiled program) (default: %(default)s)")

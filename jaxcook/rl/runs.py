@@ -291,12 +291,13 @@ def train_population(
     if not finished and processes == 1:  # the first chunk and the evaluation compile while init compiles and runs
         shapes = jax.eval_shape(init_v, init_keys)
         jobs = [(eval_fn, shapes.params, eval_keys)] if partner is None else []
-        if one_device:  # where the state will be placed: the shardings the first chunk gets
+        if one_device and not opened["resume"]:  # the first chunk's size is known: placed where it will be
             rep = replicated_sharding()
             placed_shapes = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=rep), shapes)
             pp = None if partner_params is None else jax.tree.map(
                 lambda x: jax.ShapeDtypeStruct(np.shape(x), x.dtype, sharding=rep), partner_params)
-            jobs.insert(0, (chunk_plain, placed_shapes, min(per_chunk, config.num_updates), pp))
+            first = min(per_chunk, config.num_updates if max_updates is None else max_updates)
+            jobs.insert(0, (chunk_plain, placed_shapes, first, pp))
         ahead = compile_ahead(jobs)
     ts = init_v(init_keys)
     state_file = run_dir / "train_state.ckpt"
