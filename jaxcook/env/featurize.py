@@ -71,9 +71,17 @@ class _Finder:
             mask = mask & ~self.is_counter
         reachable = mask & (self.cost < UNREACHABLE)
         key = jnp.where(reachable, self.cost * 2 + self.is_counter, _BIG).reshape(-1)
-        k = jnp.argmin(key)
-        found = key[k] < _BIG
-        xy = jnp.stack([k % self.w, k // self.w]).astype(jnp.int32)
+        # the first minimum as one integer min over (key, cell index) packed together, and the cell's (x, y) by
+        # lax.rem/div of non-negative ints: the same answer as argmin and jnp's % and //, in a few ops instead of
+        # their general (variadic reduce, sign-corrected) forms; featurize runs every env step, and its program
+        # size is a large part of the trainer's compile
+        hw = key.shape[0]
+        if (_BIG + 1) * hw >= 2**31:  # static: a grid of ~50,000 cells would overflow the packing
+            raise ValueError(f"featurized observations take grids of under {2**31 // (_BIG + 1)} cells, got {hw}")
+        packed = jnp.min(key * hw + jnp.arange(hw, dtype=jnp.int32))
+        k = jax.lax.rem(packed, jnp.int32(hw))
+        found = packed < _BIG * hw
+        xy = jnp.stack([jax.lax.rem(k, jnp.int32(self.w)), jax.lax.div(k, jnp.int32(self.w))])
         return found, xy
 
     def delta(self, mask: jax.Array, held_it: jax.Array | bool = False) -> jax.Array:
