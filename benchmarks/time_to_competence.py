@@ -5,11 +5,13 @@
 
 Competent: the first update whose training return (sparse, cramped_room) reaches 200 while the mean over the
 next 10 updates stays above 180 (:func:`jaxcook.rl.competence.first_competent`). jaxcook's curve is its
-per-update mean episode return (every update ends 32 episodes); IPPO's is what its script logs
-(``returned_episode_returns``). Every run is a fresh process (compile included, no cache shared), the clock
-starting just before the training function is built; seeds run one after another, then the 5-seed population
-as ``train/fcp.py`` stage 1 trains it (vmapped), until every seed is competent. Both run to their full
-budgets (jaxcook 2M env steps, IPPO its config's 5M) for the final returns.
+per-update training return (the mean over envs of each env's last finished game); IPPO's is what its script
+logs (``returned_episode_returns``, the same statistic). Every run is a fresh process (compile included, no
+cache shared), the clock starting just before the training programs are built; jaxcook runs
+``train_population``'s programs as it compiles them (:func:`jaxcook.rl.runs.compile_run_ahead`) without its
+checkpoint files, evaluations and plots. Seeds run one after another, then the 5-seed population as
+``train/fcp.py`` stage 1 trains it (vmapped), until every seed is competent. Both run to their full budgets
+(jaxcook's default 1M env steps, IPPO its config's 5M) for the final returns.
 
 ``--jaxmarl-repo PATH``: a checkout of github.com/FLAIROx/JaxMARL; its ``baselines/IPPO/ippo_ff_overcooked.py``
 runs from there (``benchmarks/peers/jaxmarl_ippo_script.py``) on the installed ``jaxmarl`` (``pip install -e
@@ -53,34 +55,34 @@ def _jaxcook_worker(seeds: int, seed: int, layout: str, chunk: int, max_env_step
     import jax
     import jax.numpy as jnp
 
-    from jaxcook.rl.ppo import make_train, ppo_config, program_options
-    from jaxcook.rl.runs import compile_ahead
+    from jaxcook.rl import runs
+    from jaxcook.rl.ppo import ppo_config
+    from jaxcook.rl.sharding import shard_train_state
 
     overrides = {**overrides, **({"total_env_steps": max_env_steps} if max_env_steps else {})}
     cfg = ppo_config(layout=layout, **overrides)
     t0 = time.perf_counter()
-    init, train_chunk, _ = make_train(cfg)
+    # train_population's programs, compiled as it compiles them (the update's two programs in two threads while
+    # init compiles and runs), without its evaluation, checkpoint files and plots
+    init_v, _, _, step, _ = runs._programs(cfg, None, 32, jax.device_count() == 1)
     keys = jnp.stack([jax.random.PRNGKey(seed + s) for s in range(seeds)])
-    init_v = jax.jit(jax.vmap(init), compiler_options=program_options("init"))  # as train_population's programs
-    step = jax.jit(jax.vmap(train_chunk, in_axes=(0, None, None)), static_argnums=1,
-                   compiler_options=program_options("chunk"))
-    n = max(c for c in range(1, chunk + 1) if cfg.num_updates % c == 0)  # equal chunks: one compile
-    ahead = compile_ahead([(step, jax.eval_shape(init_v, keys), n, None)])  # as train_population does
-    ts = init_v(keys)
-    ahead.join()
+    ahead = runs.compile_run_ahead(step, jax.eval_shape(init_v, keys))
+    ts, _ = shard_train_state(init_v(keys), seeds, cfg.num_envs)
+    n = runs.even_chunk(cfg.num_updates, chunk)
     steps, returns, wall = [], [], []
     done = 0
     while done < cfg.num_updates:
         ts, m, _ = step(ts, n, None)
         r = np.asarray(m["episode_return"])  # [seeds, n]
         now = time.perf_counter() - t0
-        for i in range(n):  # the chunk's updates, their times spread over it
+        for i in range(n):  # the chunk's updates, all at the chunk's end (when its returns reach the host)
             done += 1
             steps.append(done * cfg.steps_per_update)
             returns.append(r[:, i].tolist())
             wall.append(now)
         print(f"jaxcook seed {seed}{f'+{seeds - 1}' if seeds > 1 else ''}: {steps[-1]:>9,d} env steps, "
               f"return {np.min(r[:, -1]):6.1f} (min over seeds), {now:6.1f} s", file=sys.stderr, flush=True)
+    ahead.join()
     return {"env_steps": steps, "returns": returns, "wall_s": wall, "total_wall_s": time.perf_counter() - t0,
             "config": {k: (list(v) if isinstance(v, tuple) else v) for k, v in vars(cfg).items()}}
 
@@ -157,7 +159,7 @@ def main(argv=None):
                    help="seeds of the vmapped population run (0: none; default: %(default)s)")
     p.add_argument("--layout", default="cramped_room")
     p.add_argument("--chunk-updates", type=positive_int, default=10,
-                   help="jaxcook updates per jitted call, as train/fcp.py's default (default: %(default)s)")
+                   help="jaxcook updates between reads of its returns (the curve's resolution; default: %(default)s)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="a jaxcook PPO config field other than its default (repeatable), e.g. --set hidden=64,64")
     p.add_argument("--max-env-steps", type=positive_int, default=None,

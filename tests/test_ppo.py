@@ -185,6 +185,40 @@ def test_rollout_restarts_each_game_at_the_horizon_in_the_start_state(tiny_run):
     assert not np.array_equal(ts.params["params"]["Dense_0"]["kernel"], ts0.params["params"]["Dense_0"]["kernel"])
 
 
+def test_split_chunk_trains_as_the_fused_chunk_program(tiny_run):
+    """A run on one device drives each update as two programs (rollout, epochs: runs.SplitChunk); from the same
+    state they make the same 12 updates as the fused chunk program: the same returns and episode counts, params to
+    float tolerance (two programs round differently), and the same checkpoint (update 5 kept, the final update's
+    slot masked out)."""
+    import copy
+    import dataclasses
+
+    from jaxcook.rl import runs
+    from jaxcook.rl.ppo import make_trainer
+    from jaxcook.rl.sharding import replicated_sharding, shard_train_state
+
+    cfg = dataclasses.replace(tiny_run[0], checkpoint_fractions=(0.1, 1.0))
+    init_v, _, _, cached, _ = runs._programs(tiny_run[0], None, 8, True)  # the fixture's compiled programs
+    assert isinstance(cached, runs.SplitChunk)
+    split = copy.copy(cached)
+    split.checkpoint_updates = cfg.checkpoint_updates
+    assert cfg.checkpoint_updates == (5, 59)
+    fused = runs._seed_chunk(make_trainer(cfg).train_chunk, replicated_sharding())
+    ts0, _ = shard_train_state(init_v(jnp.stack([jax.random.PRNGKey(7), jax.random.PRNGKey(8)])), 2, cfg.num_envs)
+    (ta, ma, ca), (tb, mb, cb) = fused(ts0, 12, None), split(ts0, 12, None)
+    for name in ("episode_return", "episodes", "sparse_per_game", "env_steps"):
+        np.testing.assert_array_equal(np.asarray(ma[name]), mb[name], err_msg=name)
+    assert np.asarray(mb["episode_return"]).shape == (2, 12) and np.max(mb["shaped_per_game"]) > 0
+    np.testing.assert_array_equal(np.asarray(ca["mask"]), cb["mask"])
+    np.testing.assert_array_equal(cb["mask"], [[True, False]] * 2)
+    np.testing.assert_array_equal(np.asarray(ca["update"]), cb["update"])
+    close = lambda x, y: np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-4, atol=2e-5)  # 48 steps
+    jax.tree.map(close, ta.params, tb.params)
+    jax.tree.map(lambda x, y: close(np.asarray(x)[:, 0], np.asarray(y)[:, 0]), ca["params"], cb["params"])
+    jax.tree.map(np.testing.assert_array_equal, ta.env_state, tb.env_state)
+    assert int(np.asarray(tb.update)[0]) == 12
+
+
 def test_training_return_is_each_envs_last_finished_game_when_rollouts_are_shorter_than_games():
     """Rollouts of half a game: the first update ends no game (return 0, as before any game), the second ends
     every game (the mean of the games' sparse returns, i.e. of both updates' sparse reward per env), and the

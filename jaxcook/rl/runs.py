@@ -24,7 +24,7 @@ from jaxcook.agents.play import play_games
 from jaxcook.env import Overcooked, make_params
 from jaxcook.io.checkpoints import CheckpointError, load_checkpoint, read_metadata, save_checkpoint
 from jaxcook.rl.distributed import agree, broadcast_tree, is_lead, on_lead, process_count, to_host
-from jaxcook.rl.ppo import PartnerSpec, PPOConfig, make_train, program_options
+from jaxcook.rl.ppo import PartnerSpec, PPOConfig, make_trainer, program_options
 from jaxcook.rl.sharding import replicate, replicated_sharding, shard_train_state
 
 
@@ -180,23 +180,100 @@ def even_chunk(num_updates: int, chunk_updates: int) -> int:
     return chunk_updates
 
 
-def compile_ahead(jobs: Sequence[tuple]) -> threading.Thread:
-    """Compile ``(jitted, *args)`` programs in a background thread, one after another (``args``: arrays or
-    ``jax.ShapeDtypeStruct``s with the shardings the real call will pass; static args as values). XLA compiles
-    without holding the GIL, so the caller's own compiles and runs go on meanwhile, and the jitted function's
-    cache serves the later call with the same signature. A job that fails is left to fail, with its error, in
-    that call. Join the thread before the process may end."""
+class _Lanes:
+    """The background compile threads of :func:`compile_ahead`."""
 
-    def run():
+    def __init__(self, threads: list[threading.Thread]):
+        self.threads = threads
+
+    def join(self) -> None:
+        for t in self.threads:
+            t.join()
+
+
+def compile_ahead(*lanes: Sequence[tuple]) -> _Lanes:
+    """Compile ``(jitted, *args)`` programs in background threads, one thread per lane, each lane's programs one
+    after another (``args``: arrays or ``jax.ShapeDtypeStruct``s with the shardings the real call will pass;
+    static args as values). XLA compiles without holding the GIL, so the lanes and the caller's own compiles and
+    runs go on together, and the jitted function's cache serves the later call with the same signature. A job
+    that fails is left to fail, with its error, in that call. Join before the process may end."""
+
+    def run(jobs):
         for fn, *args in jobs:
             try:
                 fn.lower(*args).compile()
             except Exception:  # noqa: BLE001 - the real call reports it
                 pass
 
-    thread = threading.Thread(target=run, name="jaxcook-compile-ahead", daemon=True)
-    thread.start()
-    return thread
+    threads = [threading.Thread(target=run, args=(list(jobs),), name=f"jaxcook-compile-ahead-{i}", daemon=True)
+               for i, jobs in enumerate(lanes) if jobs]
+    for t in threads:
+        t.start()
+    return _Lanes(threads)
+
+
+class SplitChunk:
+    """A chunk of updates as two programs, the rollout (``Trainer.collect``) and the PPO epochs (``Trainer.learn``),
+    each vmapped over seeds and jitted, called in turn update by update: the same updates as the fused chunk
+    program (``train_chunk`` under one ``jax.lax.scan``), with its return values (metrics ``[seeds, k]``, the
+    chunk's checkpoints), as two smaller programs that compile in parallel (:meth:`compile_jobs`: two lanes of
+    :func:`compile_ahead`). On two CPU cores that reaches the first update ~2 s sooner than compiling the fused
+    program; the updates themselves cost the same (docs/trainer.md). Every output is committed with ``placed``
+    (the one device's replicated sharding), as the state went in, so each program compiles once."""
+
+    def __init__(self, trainer, config: PPOConfig, placed):
+        fix = lambda tree: jax.lax.with_sharding_constraint(tree, placed)
+        opts = program_options("chunk")
+
+        def collect(ts, partner_params):
+            return fix(jax.vmap(trainer.collect, in_axes=(0, None))(ts, partner_params))
+
+        def learn(ts, batch):
+            return fix(jax.vmap(trainer.learn)(ts, batch))
+
+        self.collect = jax.jit(collect, compiler_options=opts)
+        self.learn = jax.jit(learn, compiler_options=opts)
+        self.checkpoint_updates = config.checkpoint_updates
+        self.placed = placed
+
+    def compile_jobs(self, state_shapes, partner_shapes) -> tuple[list, list]:
+        """Two lanes for :func:`compile_ahead`: the rollout, and the epochs (at the shapes the rollout returns)."""
+        out = jax.eval_shape(self.collect, state_shapes, partner_shapes)
+        out = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=self.placed), out)
+        return [(self.collect, state_shapes, partner_shapes)], [(self.learn, *out)]
+
+    def __call__(self, ts, num_updates: int, partner_params=None):
+        start = int(np.asarray(ts.update).reshape(-1)[0])
+        wanted = {u: c for c, u in enumerate(self.checkpoint_updates) if start <= u < start + num_updates}
+        metrics, kept = [], {}
+        for i in range(num_updates):
+            ts, (m, params) = self.learn(*self.collect(ts, partner_params))
+            metrics.append(m)
+            if start + i in wanted:
+                kept[wanted[start + i]] = params
+        metrics = jax.tree.map(lambda *x: np.stack(x, axis=1), *jax.device_get(metrics))
+        seeds = int(np.shape(ts.update)[0])
+        c = len(self.checkpoint_updates)
+        filler = kept[min(kept)] if kept else params  # where a checkpoint falls outside the chunk (masked out)
+        ckpts = {"params": jax.tree.map(lambda *x: np.stack(x, axis=1),
+                                        *jax.device_get([kept.get(j, filler) for j in range(c)])),
+                 "mask": np.broadcast_to(np.isin(np.arange(c), list(kept)), (seeds, c)),
+                 "update": np.broadcast_to(np.asarray(self.checkpoint_updates, np.int32), (seeds, c))}
+        return ts, metrics, ckpts
+
+
+def compile_run_ahead(chunk_v, state_shapes, partner_params=None, after: Sequence[tuple] = ()) -> _Lanes:
+    """What :func:`train_population` compiles while init compiles and runs: a :class:`SplitChunk`'s two programs
+    in two lanes, at the shapes of the (seed-stacked) state and placed as the run places it, and ``after`` (e.g.
+    the checkpoint evaluation, first needed a quarter into the run) behind the epochs; a fused chunk (several
+    devices) compiles at its first call, its chunk size and placement known only then."""
+    rollout, epochs = [], []
+    if isinstance(chunk_v, SplitChunk):
+        rep = replicated_sharding()
+        placed = lambda x: jax.ShapeDtypeStruct(np.shape(x), x.dtype, sharding=rep)
+        pp = None if partner_params is None else jax.tree.map(placed, partner_params)
+        rollout, epochs = chunk_v.compile_jobs(jax.tree.map(placed, state_shapes), pp)
+    return compile_ahead(rollout, [*epochs, *after])
 
 
 def _seed_chunk(chunk, placed):
@@ -213,10 +290,12 @@ def _seed_chunk(chunk, placed):
 
 def _build_programs(config: PPOConfig, partner: PartnerSpec | None, eval_games: int, one_device: bool):
     """The run's jitted programs: (vmapped init, chunk, network, vmapped chunk, self-play evaluation).
-    ``one_device``: the chunk's state comes out committed to the one device's mesh, as
-    :func:`~jaxcook.rl.sharding.shard_train_state` put it in (so the next chunk does not compile again)."""
-    init, chunk, network = make_train(config, partner)
-    chunk_v = _seed_chunk(chunk, replicated_sharding() if one_device else None)
+    ``one_device``: the vmapped chunk is a :class:`SplitChunk` whose outputs come out committed to the one
+    device's mesh, as :func:`~jaxcook.rl.sharding.shard_train_state` put the state in (so the next chunk does not
+    compile again); otherwise the fused chunk program (runs over several devices place their own)."""
+    trainer = make_trainer(config, partner)
+    init, chunk, network = trainer.init, trainer.train_chunk, trainer.network
+    chunk_v = SplitChunk(trainer, config, replicated_sharding()) if one_device else _seed_chunk(chunk, None)
     env = Overcooked(obs=config.obs)
     env_params = make_params(config.layout, config.rules, horizon=config.horizon, cook_time=config.cook_time)
     eval_fn = jax.jit(jax.vmap(lambda p, k: play_games(env, env_params, network, p, network, p, k, eval_games, 0,
@@ -290,15 +369,8 @@ def train_population(
     ahead = None
     if not finished and processes == 1:  # the first chunk and the evaluation compile while init compiles and runs
         shapes = jax.eval_shape(init_v, init_keys)
-        jobs = [(eval_fn, shapes.params, eval_keys)] if partner is None else []
-        if one_device and not opened["resume"]:  # the first chunk's size is known: placed where it will be
-            rep = replicated_sharding()
-            placed_shapes = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=rep), shapes)
-            pp = None if partner_params is None else jax.tree.map(
-                lambda x: jax.ShapeDtypeStruct(np.shape(x), x.dtype, sharding=rep), partner_params)
-            first = min(per_chunk, config.num_updates if max_updates is None else max_updates)
-            jobs.insert(0, (chunk_plain, placed_shapes, first, pp))
-        ahead = compile_ahead(jobs)
+        evaluation = [(eval_fn, shapes.params, eval_keys)] if partner is None else []
+        ahead = compile_run_ahead(chunk_plain, shapes, partner_params, evaluation)
     ts = init_v(init_keys)
     state_file = run_dir / "train_state.ckpt"
     metrics_file = run_dir / "metrics.ckpt"
