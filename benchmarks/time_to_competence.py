@@ -53,7 +53,6 @@ def _overrides(pairs: list[str]) -> dict:
 def _jaxcook_worker(seeds: int, seed: int, layout: str, chunk: int, max_env_steps: int | None,
                     overrides: dict) -> dict:
     import jax
-    import jax.numpy as jnp
 
     from jaxcook.rl import runs
     from jaxcook.rl.ppo import ppo_config
@@ -65,7 +64,7 @@ def _jaxcook_worker(seeds: int, seed: int, layout: str, chunk: int, max_env_step
     # train_population's programs, compiled as it compiles them (the update's two programs in two threads while
     # init compiles and runs), without its evaluation, checkpoint files and plots
     init_v, _, _, step, _ = runs._programs(cfg, None, 32, jax.device_count() == 1)
-    keys = jnp.stack([jax.random.PRNGKey(seed + s) for s in range(seeds)])
+    keys = runs.seed_keys(range(seed, seed + seeds))
     ahead = runs.compile_run_ahead(step, jax.eval_shape(init_v, keys))
     ts, _ = shard_train_state(init_v(keys), seeds, cfg.num_envs)
     n = runs.even_chunk(cfg.num_updates, chunk)

@@ -40,11 +40,12 @@ class PPOConfig:
     network: str = "mlp"  # "mlp" (featurized vectors) or "cnn" (lossless grids)
     # the defaults since 2026-12-21 (measured in docs/trainer.md): many small updates (16 envs x 100 steps, 40
     # minibatches of 320 samples a rollout) reach a competent cramped_room agent in ~1/4 of the env steps the
-    # earlier 32 x 400 x (128, 128) defaults took; runs saved before keep their own config
+    # earlier 32 x 400 x (128, 128) defaults took, and gamma 0.97 over a 500k run (shaped reward gone by its end)
+    # in about half of what remained; runs saved before keep their own config
     hidden: tuple[int, ...] = (64, 64)
     num_envs: int = 16
     rollout_len: int = 100
-    total_env_steps: int = 1_000_000
+    total_env_steps: int = 500_000
     update_epochs: int = 4
     num_minibatches: int = 10
     # how each epoch deals the batch into minibatches: "steps", a permutation of the rollout's time steps, each
@@ -54,13 +55,13 @@ class PPOConfig:
     shuffle: str = "steps"
     lr: float = 1e-3
     anneal_lr: bool = True
-    gamma: float = 0.99
+    gamma: float = 0.97
     gae_lambda: float = 0.95
     clip_eps: float = 0.2
     ent_coef: float = 0.01
     vf_coef: float = 0.5
     max_grad_norm: float = 0.5
-    shaping_horizon: int = 1_000_000  # env steps over which the shaped-reward factor falls from 1 to 0
+    shaping_horizon: int = 500_000  # env steps over which the shaped-reward factor falls from 1 to 0
     team_shaping: bool = True  # each seat gets both players' shaped reward (2019) or only its own
     checkpoint_fractions: tuple[float, ...] = (0.25, 0.5, 0.75, 1.0)
     # partner play: (start, end) env steps over which the chance that an episode's partner is the learner

@@ -169,6 +169,16 @@ def _quiet(_: str) -> None:
     pass
 
 
+def seed_keys(seeds: Sequence[int]) -> np.ndarray:
+    """``jnp.stack([jax.random.PRNGKey(s) for s in seeds])``, built on the host: with the default threefry keys a
+    seed ``0 <= s < 2**31`` is the key ``[0, s]``, so a run's first moments compile no eager ops for its keys (a few
+    tenths of a second); other key implementations or seeds go through ``jax.random``."""
+    seeds = [int(s) for s in seeds]
+    if jax.config.jax_default_prng_impl == "threefry2x32" and all(0 <= s < 2**31 for s in seeds):
+        return np.stack([np.zeros(len(seeds), np.uint32), np.asarray(seeds, np.uint32)], axis=-1)
+    return np.asarray(jnp.stack([jax.random.PRNGKey(s) for s in seeds]))
+
+
 def even_chunk(num_updates: int, chunk_updates: int) -> int:
     """Updates per chunk: the largest divisor of ``num_updates`` in ``[chunk_updates / 2, chunk_updates]``, so every
     chunk is one compiled program (a shorter last chunk would compile another); ``chunk_updates`` if none is."""
@@ -194,14 +204,19 @@ class _Lanes:
 def compile_ahead(*lanes: Sequence[tuple]) -> _Lanes:
     """Compile ``(jitted, *args)`` programs in background threads, one thread per lane, each lane's programs one
     after another (``args``: arrays or ``jax.ShapeDtypeStruct``s with the shardings the real call will pass;
-    static args as values). XLA compiles without holding the GIL, so the lanes and the caller's own compiles and
-    runs go on together, and the jitted function's cache serves the later call with the same signature. A job
-    that fails is left to fail, with its error, in that call. Join before the process may end."""
+    static args as values; a job may also be a callable that compiles what it finds itself). XLA compiles
+    without holding the GIL, so the lanes and the caller's own compiles and runs go on together, and the jitted
+    function's cache serves the later call with the same signature. A job that fails is left to fail, with its
+    error, in that call. Join before the process may end."""
 
     def run(jobs):
-        for fn, *args in jobs:
+        for job in jobs:
             try:
-                fn.lower(*args).compile()
+                if callable(job):  # a job that finds its own arguments
+                    job()
+                else:
+                    fn, *args = job
+                    fn.lower(*args).compile()
             except Exception:  # noqa: BLE001 - the real call reports it
                 pass
 
@@ -237,10 +252,25 @@ class SplitChunk:
         self.placed = placed
 
     def compile_jobs(self, state_shapes, partner_shapes) -> tuple[list, list]:
-        """Two lanes for :func:`compile_ahead`: the rollout, and the epochs (at the shapes the rollout returns)."""
-        out = jax.eval_shape(self.collect, state_shapes, partner_shapes)
-        out = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=self.placed), out)
-        return [(self.collect, state_shapes, partner_shapes)], [(self.learn, *out)]
+        """Two lanes for :func:`compile_ahead`: the rollout, and the epochs at the shapes the rollout returns (read
+        from the rollout's trace, which the jit cache shares, once the first lane has traced it: the caller's
+        thread traces neither)."""
+        traced = threading.Event()
+
+        def rollout():
+            try:
+                lowered = self.collect.trace(state_shapes, partner_shapes).lower()
+            finally:
+                traced.set()
+            lowered.compile()
+
+        def epochs():
+            traced.wait()
+            out = jax.eval_shape(self.collect, state_shapes, partner_shapes)
+            out = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=self.placed), out)
+            self.learn.lower(*out).compile()
+
+        return [rollout], [epochs]
 
     def __call__(self, ts, num_updates: int, partner_params=None):
         start = int(np.asarray(ts.update).reshape(-1)[0])
@@ -265,15 +295,16 @@ class SplitChunk:
 def compile_run_ahead(chunk_v, state_shapes, partner_params=None, after: Sequence[tuple] = ()) -> _Lanes:
     """What :func:`train_population` compiles while init compiles and runs: a :class:`SplitChunk`'s two programs
     in two lanes, at the shapes of the (seed-stacked) state and placed as the run places it, and ``after`` (e.g.
-    the checkpoint evaluation, first needed a quarter into the run) behind the epochs; a fused chunk (several
-    devices) compiles at its first call, its chunk size and placement known only then."""
+    the checkpoint evaluation, first needed a quarter into the run) behind the rollout, the longest compile, so
+    that it does not hold up the first update; a fused chunk (several devices) compiles at its first call, its
+    chunk size and placement known only then."""
     rollout, epochs = [], []
     if isinstance(chunk_v, SplitChunk):
         rep = replicated_sharding()
         placed = lambda x: jax.ShapeDtypeStruct(np.shape(x), x.dtype, sharding=rep)
         pp = None if partner_params is None else jax.tree.map(placed, partner_params)
         rollout, epochs = chunk_v.compile_jobs(jax.tree.map(placed, state_shapes), pp)
-    return compile_ahead(rollout, [*epochs, *after])
+    return compile_ahead([*rollout, *after], epochs)
 
 
 def _seed_chunk(chunk, placed):
@@ -363,9 +394,9 @@ def train_population(
 
     one_device = shard and not finished and jax.device_count() == 1  # shard_train_state's "none"
     init_v, chunk, network, chunk_plain, eval_fn = _programs(config, partner, eval_games, one_device)
-    init_keys = jnp.stack([jax.random.PRNGKey(s) for s in seeds])
+    init_keys = seed_keys(seeds)
     per_chunk = even_chunk(config.num_updates, chunk_updates)
-    eval_keys = jnp.stack([jax.random.PRNGKey(1000 + s) for s in seeds]) if partner is None else None
+    eval_keys = seed_keys([1000 + s for s in seeds]) if partner is None else None
     ahead = None
     if not finished and processes == 1:  # the first chunk and the evaluation compile while init compiles and runs
         shapes = jax.eval_shape(init_v, init_keys)
