@@ -25,7 +25,6 @@ import json
 import os
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -52,38 +51,21 @@ def _overrides(pairs: list[str]) -> dict:
 
 def _jaxcook_worker(seeds: int, seed: int, layout: str, chunk: int, max_env_steps: int | None,
                     overrides: dict) -> dict:
-    import jax
-
-    from jaxcook.rl import runs
     from jaxcook.rl.ppo import ppo_config
-    from jaxcook.rl.sharding import shard_train_state
+    from jaxcook.rl.runs import train_curve
 
     overrides = {**overrides, **({"total_env_steps": max_env_steps} if max_env_steps else {})}
     cfg = ppo_config(layout=layout, **overrides)
-    t0 = time.perf_counter()
+    label = f"jaxcook seed {seed}{f'+{seeds - 1}' if seeds > 1 else ''}"
+
+    def progress(curve):
+        print(f"{label}: {curve['env_steps'][-1]:>9,d} env steps, return {min(curve['returns'][-1]):6.1f} (min over "
+              f"seeds), {curve['wall_s'][-1]:6.1f} s", file=sys.stderr, flush=True)
+
     # train_population's programs, compiled as it compiles them (the update's two programs in two threads while
-    # init compiles and runs), without its evaluation, checkpoint files and plots
-    init_v, _, _, step, _ = runs._programs(cfg, None, 32, jax.device_count() == 1)
-    keys = runs.seed_keys(range(seed, seed + seeds))
-    ahead = runs.compile_run_ahead(step, jax.eval_shape(init_v, keys))
-    ts, _ = shard_train_state(init_v(keys), seeds, cfg.num_envs)
-    n = runs.even_chunk(cfg.num_updates, chunk)
-    steps, returns, wall = [], [], []
-    done = 0
-    while done < cfg.num_updates:
-        ts, m, _ = step(ts, n, None)
-        r = np.asarray(m["episode_return"])  # [seeds, n]
-        now = time.perf_counter() - t0
-        for i in range(n):  # the chunk's updates, all at the chunk's end (when its returns reach the host)
-            done += 1
-            steps.append(done * cfg.steps_per_update)
-            returns.append(r[:, i].tolist())
-            wall.append(now)
-        print(f"jaxcook seed {seed}{f'+{seeds - 1}' if seeds > 1 else ''}: {steps[-1]:>9,d} env steps, "
-              f"return {np.min(r[:, -1]):6.1f} (min over seeds), {now:6.1f} s", file=sys.stderr, flush=True)
-    ahead.join()
-    return {"env_steps": steps, "returns": returns, "wall_s": wall, "total_wall_s": time.perf_counter() - t0,
-            "config": {k: (list(v) if isinstance(v, tuple) else v) for k, v in vars(cfg).items()}}
+    # init compiles and runs), without its checkpoint files, evaluations and plots
+    run = train_curve(cfg, range(seed, seed + seeds), chunk_updates=chunk, on_chunk=progress)
+    return run | {"config": {k: (list(v) if isinstance(v, tuple) else v) for k, v in vars(cfg).items()}}
 
 
 def _ippo_worker(repo: str, seed: int, layout: str, max_env_steps: int | None) -> dict:

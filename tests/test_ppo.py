@@ -155,7 +155,8 @@ def test_checkpoint_errors(tmp_path):
 TINY = ("XXPXX", "O1  S", "XXD2X", "XXXXX")  # onion, pot, dish and window around three cells
 TINY_CFG = dict(layout="\n".join(TINY), num_envs=8, rollout_len=100, horizon=100, total_env_steps=8 * 100 * 60,
                 num_minibatches=4, update_epochs=4, lr=3e-3, shaping_horizon=8 * 100 * 40, hidden=(32, 32),
-                cook_time=3, checkpoint_fractions=(0.5, 1.0), shuffle="samples")  # as its thresholds were set
+                cook_time=3, checkpoint_fractions=(0.5, 1.0), shuffle="samples",
+                gamma=0.99)  # shuffle and gamma: as its thresholds were set
 
 
 @pytest.fixture(scope="module")
@@ -187,9 +188,9 @@ def test_rollout_restarts_each_game_at_the_horizon_in_the_start_state(tiny_run):
 
 def test_split_chunk_trains_as_the_fused_chunk_program(tiny_run):
     """A run on one device drives each update as two programs (rollout, epochs: runs.SplitChunk); from the same
-    state they make the same 12 updates as the fused chunk program: the same returns and episode counts, params to
-    float tolerance (two programs round differently), and the same checkpoint (update 5 kept, the final update's
-    slot masked out)."""
+    state they make the same 4 updates as the fused chunk program: the same returns and episode counts, params to
+    float tolerance (two programs round differently: over many updates a sampled action may flip and the runs part),
+    and the same checkpoint (update 1 kept, the final update's slot masked out)."""
     import copy
     import dataclasses
 
@@ -197,26 +198,40 @@ def test_split_chunk_trains_as_the_fused_chunk_program(tiny_run):
     from jaxcook.rl.ppo import make_trainer
     from jaxcook.rl.sharding import replicated_sharding, shard_train_state
 
-    cfg = dataclasses.replace(tiny_run[0], checkpoint_fractions=(0.1, 1.0))
+    cfg = dataclasses.replace(tiny_run[0], checkpoint_fractions=(2 / 60, 1.0))
     init_v, _, _, cached, _ = runs._programs(tiny_run[0], None, 8, True)  # the fixture's compiled programs
     assert isinstance(cached, runs.SplitChunk)
     split = copy.copy(cached)
     split.checkpoint_updates = cfg.checkpoint_updates
-    assert cfg.checkpoint_updates == (5, 59)
+    assert cfg.checkpoint_updates == (1, 59)
     fused = runs._seed_chunk(make_trainer(cfg).train_chunk, replicated_sharding())
     ts0, _ = shard_train_state(init_v(jnp.stack([jax.random.PRNGKey(7), jax.random.PRNGKey(8)])), 2, cfg.num_envs)
-    (ta, ma, ca), (tb, mb, cb) = fused(ts0, 12, None), split(ts0, 12, None)
+    (ta, ma, ca), (tb, mb, cb) = fused(ts0, 4, None), split(ts0, 4, None)
     for name in ("episode_return", "episodes", "sparse_per_game", "env_steps"):
         np.testing.assert_array_equal(np.asarray(ma[name]), mb[name], err_msg=name)
-    assert np.asarray(mb["episode_return"]).shape == (2, 12) and np.max(mb["shaped_per_game"]) > 0
+    assert np.asarray(mb["episode_return"]).shape == (2, 4) and np.max(mb["shaped_per_game"]) > 0
     np.testing.assert_array_equal(np.asarray(ca["mask"]), cb["mask"])
     np.testing.assert_array_equal(cb["mask"], [[True, False]] * 2)
     np.testing.assert_array_equal(np.asarray(ca["update"]), cb["update"])
-    close = lambda x, y: np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-4, atol=2e-5)  # 48 steps
+    close = lambda x, y: np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-4, atol=1e-5)
     jax.tree.map(close, ta.params, tb.params)
     jax.tree.map(lambda x, y: close(np.asarray(x)[:, 0], np.asarray(y)[:, 0]), ca["params"], cb["params"])
     jax.tree.map(np.testing.assert_array_equal, ta.env_state, tb.env_state)
-    assert int(np.asarray(tb.update)[0]) == 12
+    assert int(np.asarray(tb.update)[0]) == 4
+
+
+def test_train_curve_is_the_runs_curve_cut_where_asked(tiny_run):
+    """runs.train_curve (the benchmarks' driver: train_population's programs without its files) gives the run's own
+    training returns, update by update, and stops after the chunk that reaches stop_env_steps."""
+    from jaxcook.rl.runs import train_curve
+
+    cfg, _, result = tiny_run
+    seen = []
+    curve = train_curve(cfg, [0, 1], chunk_updates=12, stop_env_steps=cfg.steps_per_update * 13,
+                        on_chunk=lambda c: seen.append(len(c["returns"])))
+    assert seen == [12, 24] and curve["env_steps"] == [cfg.steps_per_update * (i + 1) for i in range(24)]
+    np.testing.assert_array_equal(np.asarray(curve["returns"]).T, result.metrics["episode_return"][:, :24])
+    assert curve["wall_s"] == sorted(curve["wall_s"]) and curve["total_wall_s"] >= curve["wall_s"][-1]
 
 
 def test_training_return_is_each_envs_last_finished_game_when_rollouts_are_shorter_than_games():
@@ -392,7 +407,11 @@ def test_crossplay_table_and_files(tiny_run, tmp_path):
     # final checkpoints (rows 1 and 3) cook with the final partners at least as well as the half-way ones
     assert res["mean"][[1, 3]].mean() >= res["mean"][[0, 2]].mean() - 5.0
     files = save_results(res, tmp_path)
-    assert files["table"].read_text().count("\n") == 5 and files["png"].stat().st_size > 1000
+    table = files["table"].read_text()
+    assert table.count("\n") == 5 and files["png"].stat().st_size > 1000
+    header = table.splitlines()[0].split()
+    assert header[3:-1] == [p.split("/")[-1] for p in res["partners"]]  # whole names, not their last 12 characters
+    assert len({len(line) for line in table.splitlines()}) == 1  # the columns line up
     with pytest.raises(PolicyLoadError, match="no checkpoints"):
         checkpoint_paths([tmp_path])
 

@@ -39,10 +39,13 @@ def crossplay_table(agent_paths, partner_paths, games: int = 20, seed: int = 0):
 
 
 def format_table(res, max_cols: int = 40) -> str:
-    names = res["partners"][:max_cols]
-    lines = ["agent \\ partner".ljust(30) + " ".join(n.split("/")[-1][-12:].rjust(12) for n in names) + "   mean"]
+    """The mean ± SE table as text: one row per agent, one column per partner (headed by the partner's checkpoint
+    name, whole: columns are as wide as the longest name)."""
+    names = [n.split("/")[-1] for n in res["partners"][:max_cols]]
+    w = max([12, *(len(n) for n in names)])
+    lines = ["agent \\ partner".ljust(30) + " ".join(n.rjust(w) for n in names) + "mean".rjust(8)]
     for i, a in enumerate(res["agents"]):
-        row = " ".join(f"{res['mean'][i, j]:6.1f}±{res['se'][i, j]:4.1f}" for j in range(len(names)))
+        row = " ".join(f"{res['mean'][i, j]:6.1f}±{res['se'][i, j]:4.1f}".rjust(w) for j in range(len(names)))
         lines.append(a[-30:].ljust(30) + row + f"  {res['mean'][i].mean():6.1f}")
     return "\n".join(lines)
 

@@ -348,6 +348,38 @@ def _programs(config: PPOConfig, partner: PartnerSpec | None, eval_games: int, o
     return _cached_programs(config, partner, eval_games, one_device)
 
 
+def train_curve(config: PPOConfig, seeds: Sequence[int], *, chunk_updates: int = 10,
+                stop_env_steps: int | None = None, on_chunk: Callable[[dict], None] | None = None) -> dict:
+    """Train ``seeds`` together with :func:`train_population`'s programs, compiled as it compiles them, without
+    its run directory, evaluations and plots, and return the training curve: ``env_steps`` and ``wall_s`` (seconds
+    since the programs were built, compile included) per update, ``returns`` ``[updates][seeds]``. Stops after the
+    chunk that reaches ``stop_env_steps`` (the config's budget, and so its schedules, unchanged); ``on_chunk`` gets
+    the curve so far after every chunk. For benchmarks of time and env steps to competence."""
+    seeds = [int(s) for s in seeds]
+    t0 = time.perf_counter()
+    init_v, _, _, step, _ = _programs(config, None, 1, jax.device_count() == 1)
+    keys = seed_keys(seeds)
+    ahead = compile_run_ahead(step, jax.eval_shape(init_v, keys))
+    ts, _ = shard_train_state(init_v(keys), len(seeds), config.num_envs)
+    n = even_chunk(config.num_updates, chunk_updates)
+    curve: dict = {"env_steps": [], "returns": [], "wall_s": []}
+    done = 0
+    while done < config.num_updates and (stop_env_steps is None or done * config.steps_per_update < stop_env_steps):
+        k = min(n, config.num_updates - done)
+        ts, m, _ = step(ts, k, None)
+        r = to_host(m["episode_return"])  # [seeds, k]: the chunk's updates, timed at its end (when they arrive)
+        now = time.perf_counter() - t0
+        for i in range(k):
+            done += 1
+            curve["env_steps"].append(done * config.steps_per_update)
+            curve["returns"].append(r[:, i].tolist())
+            curve["wall_s"].append(now)
+        if on_chunk is not None:
+            on_chunk(curve)
+    ahead.join()
+    return curve | {"total_wall_s": time.perf_counter() - t0}
+
+
 def train_population(
     config: PPOConfig,
     seeds: Sequence[int],
