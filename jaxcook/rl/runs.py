@@ -232,7 +232,7 @@ class SplitChunk:
     each vmapped over seeds and jitted, called in turn update by update: the same updates as the fused chunk
     program (``train_chunk`` under one ``jax.lax.scan``), with its return values (metrics ``[seeds, k]``, the
     chunk's checkpoints), as two smaller programs that compile in parallel (:meth:`compile_jobs`: two lanes of
-    :func:`compile_ahead`). On two CPU cores that reaches the first update ~2 s sooner than compiling the fused
+    :func:`compile_ahead`). On two CPU cores that reaches the first update 1-2 s sooner than compiling the fused
     program; the updates themselves cost the same (docs/trainer.md). Every output is committed with ``placed``
     (the one device's replicated sharding), as the state went in, so each program compiles once."""
 
@@ -430,7 +430,7 @@ def train_population(
     per_chunk = even_chunk(config.num_updates, chunk_updates)
     eval_keys = seed_keys([1000 + s for s in seeds]) if partner is None else None
     ahead = None
-    if not finished and processes == 1:  # the first chunk and the evaluation compile while init compiles and runs
+    if not finished and processes == 1:  # the update's programs and the evaluation compile while init compiles and runs
         shapes = jax.eval_shape(init_v, init_keys)
         evaluation = [(eval_fn, shapes.params, eval_keys)] if partner is None else []
         ahead = compile_run_ahead(chunk_plain, shapes, partner_params, evaluation)
