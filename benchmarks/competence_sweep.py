@@ -34,14 +34,11 @@ def main(argv=None):
     p.add_argument("--label", default=None, help="the row's name in the output (default: the --set pairs)")
     p.add_argument("--out", default="benchmarks/results/competence_sweep.jsonl")
     a = p.parse_args(argv)
-    from jaxcook.rl.cli import config_overrides
+    from jaxcook.rl.cli import set_flags
     from jaxcook.rl.ppo import ppo_config
     from jaxcook.rl.runs import train_curve
 
-    try:
-        cfg = ppo_config(layout=a.layout, **config_overrides(a.set))
-    except ValueError as e:
-        raise SystemExit(f"error: --set takes {e}") from None
+    cfg = ppo_config(layout=a.layout, **set_flags(a.set))  # a bad --set: one line, before anything runs
     seeds = list(range(a.seed_offset, a.seed_offset + a.seeds))
     run = train_curve(cfg, seeds, stop_env_steps=a.cut_env_steps,
                       on_chunk=lambda c: print(f"{c['env_steps'][-1]:>9,d} env steps, returns "

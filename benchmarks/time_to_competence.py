@@ -11,7 +11,7 @@ cache shared), the clock starting just before the training programs are built; j
 ``train_population``'s programs as it compiles them (:func:`jaxcook.rl.runs.compile_run_ahead`) without its
 checkpoint files, evaluations and plots. Seeds run one after another, then the 5-seed population as
 ``train/fcp.py`` stage 1 trains it (vmapped), until every seed is competent. Both run to their full budgets
-(jaxcook's default 1M env steps, IPPO its config's 5M) for the final returns.
+(jaxcook's default config's, IPPO its config's 5M) for the final returns.
 
 ``--jaxmarl-repo PATH``: a checkout of github.com/FLAIROx/JaxMARL; its ``baselines/IPPO/ippo_ff_overcooked.py``
 runs from there (``benchmarks/peers/jaxmarl_ippo_script.py``) on the installed ``jaxmarl`` (``pip install -e
@@ -41,12 +41,12 @@ class BenchError(ValueError):
 
 def _overrides(pairs: list[str]) -> dict:
     """``--set KEY=VALUE`` PPO config overrides, parsed as the training scripts' flags are."""
-    from jaxcook.rl.cli import config_overrides
+    from jaxcook.rl.cli import set_flags
 
     try:
-        return config_overrides(pairs)
+        return set_flags(pairs)
     except ValueError as e:
-        raise BenchError(f"--set takes {e}") from None
+        raise BenchError(str(e)) from None
 
 
 def _jaxcook_worker(seeds: int, seed: int, layout: str, chunk: int, max_env_steps: int | None,

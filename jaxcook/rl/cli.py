@@ -50,6 +50,15 @@ def config_overrides(pairs) -> dict:
     return out
 
 
+def set_flags(pairs) -> dict:
+    """The benchmarks' repeatable ``--set KEY=VALUE`` flags as PPOConfig field values (:func:`config_overrides`),
+    a bad one refused as a ValueError naming the flag."""
+    try:
+        return config_overrides(pairs)
+    except ValueError as e:
+        raise ValueError(f"--set takes {e}") from None
+
+
 def add_ppo_args(p: argparse.ArgumentParser, warm_up: bool = False) -> None:
     """One ``--flag`` per PPOConfig field, defaults from PPOConfig, plus ``--chunk-updates``.
 
@@ -68,8 +77,8 @@ def add_ppo_args(p: argparse.ArgumentParser, warm_up: bool = False) -> None:
         p.add_argument(flag, type=_field_type(default), default=default,
                        help=f"{'comma-separated ' if isinstance(default, tuple) else ''}(default: {shown})")
     p.add_argument("--chunk-updates", type=int, default=25,
-                   help="updates per jitted chunk, the run saved after each (a divisor of the run's updates near it "
-                        "is used, so every chunk is one compiled program) (default: %(default)s)")
+                   help="updates per chunk, the run saved after each (the divisor of the run's updates nearest "
+                        "below it; default: %(default)s)")
 
 
 def config_from_args(args: argparse.Namespace, **overrides) -> PPOConfig:

@@ -286,14 +286,15 @@ def make_train(config: PPOConfig, partner: PartnerSpec | None = None) -> tuple[C
 
 
 def make_trainer(config: PPOConfig, partner: PartnerSpec | None = None) -> Trainer:
-    """PPO in self-play (``partner=None``) or against a frozen partner population. Returns
-    ``(init, train_chunk, network)``:
+    """PPO in self-play (``partner=None``) or against a frozen partner population. Returns a :class:`Trainer`:
 
     * ``init(key) -> TrainState``
     * ``train_chunk(state, num_updates, partner_params=None) -> (state, metrics, checkpoints)``: run
       ``num_updates`` updates (static); metrics have a leading update axis; ``checkpoints`` holds the params
       after each update of ``config.checkpoint_updates`` that falls in this chunk (``mask`` says which).
-    * the flax module (``network.apply(params, obs) -> (distribution, value)``).
+    * ``network``, the flax module (``network.apply(params, obs) -> (distribution, value)``).
+    * ``collect(state, partner_params) -> (state, batch)`` and ``learn(state, batch) -> (state, (metrics,
+      params))``: the rollout and the PPO epochs of one update (``train_chunk`` scans the two).
 
     ``jax.vmap`` over keys/states gives independent seeds with identical compiled code.
     """

@@ -251,10 +251,14 @@ class SplitChunk:
         self.checkpoint_updates = config.checkpoint_updates
         self.placed = placed
 
-    def compile_jobs(self, state_shapes, partner_shapes) -> tuple[list, list]:
-        """Two lanes for :func:`compile_ahead`: the rollout, and the epochs at the shapes the rollout returns (read
+    def compile_jobs(self, state_shapes, partner_params=None) -> tuple[list, list]:
+        """Two lanes for :func:`compile_ahead`: the rollout at the shapes of the (seed-stacked) state and of the
+        partners' params, placed as the run places them, and the epochs at the shapes the rollout returns (read
         from the rollout's trace, which the jit cache shares, once the first lane has traced it: the caller's
         thread traces neither)."""
+        placed = lambda x: jax.ShapeDtypeStruct(np.shape(x), x.dtype, sharding=self.placed)
+        state_shapes = jax.tree.map(placed, state_shapes)
+        partner_shapes = None if partner_params is None else jax.tree.map(placed, partner_params)
         traced = threading.Event()
 
         def rollout():
@@ -266,8 +270,7 @@ class SplitChunk:
 
         def epochs():
             traced.wait()
-            out = jax.eval_shape(self.collect, state_shapes, partner_shapes)
-            out = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=self.placed), out)
+            out = jax.tree.map(placed, jax.eval_shape(self.collect, state_shapes, partner_shapes))
             self.learn.lower(*out).compile()
 
         return [rollout], [epochs]
@@ -298,12 +301,8 @@ def compile_run_ahead(chunk_v, state_shapes, partner_params=None, after: Sequenc
     the checkpoint evaluation, first needed a quarter into the run) behind the rollout, the longest compile, so
     that it does not hold up the first update; a fused chunk (several devices) compiles at its first call, its
     chunk size and placement known only then."""
-    rollout, epochs = [], []
-    if isinstance(chunk_v, SplitChunk):
-        rep = replicated_sharding()
-        placed = lambda x: jax.ShapeDtypeStruct(np.shape(x), x.dtype, sharding=rep)
-        pp = None if partner_params is None else jax.tree.map(placed, partner_params)
-        rollout, epochs = chunk_v.compile_jobs(jax.tree.map(placed, state_shapes), pp)
+    split = isinstance(chunk_v, SplitChunk)
+    rollout, epochs = chunk_v.compile_jobs(state_shapes, partner_params) if split else ([], [])
     return compile_ahead([*rollout, *after], epochs)
 
 
