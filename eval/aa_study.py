@@ -10,6 +10,7 @@ nearest each archetype. Mean/SD/SE/CoV per agent, paired Wilcoxon tests, coopera
 import argparse
 import json
 import time
+from pathlib import Path
 
 import jax
 import numpy as np
@@ -19,7 +20,14 @@ from jaxcook.agents.policy import BCPolicy, NetworkPolicy, RandomPolicy
 from jaxcook.archetypes.coop import closest_members, load_aa_agent
 from jaxcook.archetypes.playdata import play_table
 from jaxcook.env import make_params
-from jaxcook.evaluation.aa_study import format_table, run_study, save_study
+from jaxcook.evaluation.aa_study import (
+    diagnose,
+    format_diagnosis,
+    format_table,
+    partner_weights,
+    run_study,
+    save_study,
+)
 from jaxcook.human.bc import load_bc
 from jaxcook.io.cli import nonnegative_int, positive_int, run_script
 
@@ -37,7 +45,13 @@ def main(argv=None):
     p.add_argument("--fcp", nargs="*", default=[], help="FCP stage-2 run(s)")
     p.add_argument("--heldout", nargs="+", required=True, help="self-play run(s) no agent trained with")
     p.add_argument("--h-proxy", default=None, help="the human-proxy BC model (H_proxy)")
-    p.add_argument("--rules", default="sample,mix,ema,hysteresis", help="AA agent variants")
+    p.add_argument("--biased", nargs="*", default=[],
+                   help="biased (HSP) self-play run(s): their final checkpoints are a partner group")
+    p.add_argument("--style-pool", nargs="*", default=[], help="seed 001's PPO against the style pool (run dirs)")
+    p.add_argument("--no-diagnosis", action="store_true",
+                   help="skip each cooperative model alone and the oracle (the diagnosis table)")
+    p.add_argument("--rules", default="sample,hysteresis,mix", help="AA agent variants (the first is the study's "
+                   "agent; default: %(default)s; also: ema)")
     p.add_argument("--games", type=positive_int, default=20,
                    help="games per (agent, partner, seat) (default: %(default)s)")
     p.add_argument("--seed", type=nonnegative_int, default=0)
@@ -53,23 +67,49 @@ def main(argv=None):
         _, agents["PPO_BC"], _ = _net_entry(a.ppo_bc)
     if a.fcp:
         _, agents["FCP"], _ = _net_entry(a.fcp)
+    if a.style_pool:
+        _, agents["style pool"], _ = _net_entry(a.style_pool)
     agents["random"] = (RandomPolicy(), ())
+    coop = json.loads(open(a.coop).read())
+    models = []
+    if not a.no_diagnosis:  # each cooperative model alone, for the diagnosis
+        _, stacked, net, cmeta = load_policies([Path(m["model"]) for m in coop["models"]])
+        for i, m in enumerate(coop["models"]):
+            name = f"model: {m.get('name', f'archetype{i}')}"
+            agents[name] = (NetworkPolicy(net, cmeta["obs"]), jax.tree.map(lambda x, i=i: x[i:i + 1], stacked))
+            models.append(name)
     env_params = make_params(meta["layout"], meta["rules"])
     groups = {}
     names, held, hmeta = _net_entry(a.heldout, final_only=False)
     groups["held-out seeds"] = held
     # the held-out checkpoints nearest each archetype, by their own self-play features
     table = play_table(env_params, held[0], held[1], names, jax.random.PRNGKey(a.seed + 1), games=20)
-    coop = json.loads(open(a.coop).read())
-    near, _ = closest_members(table, coop["features"], np.asarray(coop["archetypes"]))
+    k_pop = len(coop["archetypes"]) - (coop.get("human_archetype") is not None)
+    near, _ = closest_members(table, coop["features"], np.asarray(coop["archetypes"])[:k_pop])
     groups["near archetypes"] = (held[0], jax.tree.map(lambda x: x[np.asarray(near)], held[1]))
     print(f"held-out partners nearest each archetype: {[names[i] for i in near]}")
     if a.h_proxy:
         net, hp, m = load_bc(a.h_proxy, layout=meta["layout"])
         groups["H_proxy"] = (BCPolicy(net, obs=m["obs"]), jax.tree.map(lambda x: x[None], hp))
+    if a.biased:
+        _, groups["biased (HSP)"], _ = _net_entry(a.biased)
     res = run_study(env_params, agents, groups, jax.random.PRNGKey(a.seed), games=a.games)
+    if models:  # the oracle knows each partner's weights as the generalist (the models' warm start) sees them
+        if coop.get("init"):
+            _, gen_params, gnet, gmeta = load_policies([Path(coop["init"])])
+            gen = NetworkPolicy(gnet, gmeta["obs"])
+        else:  # cooperative models trained before the warm start: the first self-play agent sees the partners
+            gen, gen_params = agents["PPO_SP"]
+        weights = partner_weights(env_params, gen, jax.tree.map(lambda x: x[0], gen_params), groups,
+                                  np.asarray(coop["archetypes"]), jax.random.PRNGKey(a.seed + 2))
+        aa_names = [n for n in agents if n.startswith("AA (")]
+        res["diagnosis"] = diagnose(res, weights, models, aa_names)
+        res["partner_weights"] = {g: w.tolist() for g, w in weights.items()}
     files = save_study(res, a.out)
     print(format_table(res))
+    if models:
+        print("\nwhere the points go (each model alone, the oracle, the AA rules):")
+        print(format_diagnosis(res["diagnosis"], models))
     print(f"wrote {', '.join(map(str, files.values()))} in {time.time() - t0:.0f}s")
 
 

@@ -25,6 +25,7 @@ from pathlib import Path
 
 import uvicorn
 
+from jaxcook.archetypes.agent import DEFAULT_RULE
 from jaxcook.io.cli import OneLineParser, batch_sizes, nonnegative_int, positive_float, run_script
 from jaxcook.web.app import LOOPBACK_NAMES, create_app, is_loopback
 from jaxcook.web.games import DEFAULT_BUCKETS, DEFAULT_TICK_HZ, DISCONNECT_POLICIES, GameConfig
@@ -51,7 +52,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--grace", type=positive_float, default=30.0,
                    help="seconds a game waits for a dropped player to come back (default: %(default)s)")
     p.add_argument("--human-seat", type=int, choices=(0, 1), default=0, help="the person's seat with an AI")
-    p.add_argument("--aa-rule", default="sample", help="the AA agent's rule (default: %(default)s)")
+    p.add_argument("--aa-rule", default=DEFAULT_RULE, help="the AA agent's rule (default: %(default)s)")
     p.add_argument("--buckets", type=batch_sizes, default=DEFAULT_BUCKETS,
                    help="batch sizes the tick is compiled for; the largest is the most concurrent games "
                         "(default: %(default)s)")

@@ -24,6 +24,7 @@ from pathlib import Path
 
 import uvicorn
 
+from jaxcook.archetypes.agent import DEFAULT_RULE
 from jaxcook.io.cli import OneLineParser, batch_sizes, nonnegative_int, positive_float, run_script
 from jaxcook.study.app import create_study_app
 from jaxcook.study.config import load_study
@@ -46,7 +47,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--insecure-public", action="store_true",
                    help="allow a non-loopback bind without TLS (a proxy in front terminates TLS)")
     p.add_argument("--countdown", type=positive_float, default=3.0, help="seconds before each game starts")
-    p.add_argument("--aa-rule", default="sample", help="the AA agent's rule (default: %(default)s)")
+    p.add_argument("--aa-rule", default=DEFAULT_RULE, help="the AA agent's rule (default: %(default)s)")
     p.add_argument("--seed", type=nonnegative_int, default=0, help="the partners' random seed")
     p.add_argument("--buckets", type=batch_sizes, default=(8, 32),
                    help="batch sizes the tick is compiled for; the largest is the most games at once "

@@ -200,3 +200,55 @@ def test_over_pairs_gives_each_pair_and_seating_the_games_it_gets_alone():
     assert len({out["pos"][i, j, s].tobytes() for i in range(2) for j in range(3) for s in range(2)}) == 12
     both = jax.jit(lambda k: play_both_seats(env_params, pol, pa[1], pol, pb[2], k, 2, horizon=40))(keys[1, 2])
     np.testing.assert_array_equal(both, out["score"][1, 2])
+
+
+def test_deal_slots_gives_each_index_its_rounded_share():
+    from jaxcook.archetypes.coop import deal_slots
+
+    assert deal_slots([0.5, 0.25, 0.25], 4).tolist() == [0, 0, 1, 2]
+    d = deal_slots([0.1, 0.6, 0.3], 40)
+    assert np.bincount(d).tolist() == [4, 24, 12] and d.tolist() == sorted(d.tolist())
+    assert np.bincount(deal_slots([1, 1, 1], 10), minlength=3).sum() == 10  # largest remainders fill up
+    with pytest.raises(ValueError, match="nonnegative"):
+        deal_slots([0.5, -0.1], 4)
+
+
+def test_neighbourhoods_weigh_members_by_their_seat_and_keep_a_uniform_share():
+    from jaxcook.archetypes.coop import member_weights, neighbourhood
+
+    # member 0 plays archetype 0 in seat 0 and archetype 1 in seat 1; member 1 plays archetype 2 in both seats
+    table = {"member": np.array([0, 0, 0, 0, 1, 1]), "seat": np.array([0, 1, 0, 1, 0, 1])}
+    rows = ARCHETYPES[[0, 1, 0, 1, 2, 2]]
+    for j, f in enumerate(("a", "b", "c", "d")):
+        table[f] = rows[:, j]
+    w = member_weights(table, ("a", "b", "c", "d"), ARCHETYPES)
+    assert w.shape == (3, 2, 2)
+    np.testing.assert_allclose(w[:, 0, 0], [1, 0, 0], atol=1e-4)
+    np.testing.assert_allclose(w[:, 0, 1], [0, 1, 0], atol=1e-4)
+    np.testing.assert_allclose(w[:, 1, :], [[0, 0], [0, 0], [1, 1]], atol=1e-4)
+    pools = neighbourhood(w, sharpen=2.0, generalist_share=0.2)  # [K, M, 3]: seat 0, seat 1, drawn
+    np.testing.assert_allclose(pools.sum((1, 2)), 1.0)
+    np.testing.assert_allclose(pools[0, 0], [0.8, 0.0, 0.1], atol=1e-4)  # archetype 0: member 0 in seat 0
+    np.testing.assert_allclose(pools[2, 1], [0.4, 0.4, 0.1], atol=1e-4)  # archetype 2: member 1 in either seat
+    with pytest.raises(ValueError, match="generalist_share"):
+        neighbourhood(w, generalist_share=1.5)
+
+
+def test_partner_pools_place_members_in_their_seats_and_bc_in_its_share():
+    from jaxcook.agents.networks import make_network
+    from jaxcook.agents.policy import NetworkPolicy, PoolPolicy
+    from jaxcook.archetypes.coop import _pool
+
+    net = make_network("mlp", hidden=(8,))
+    pop = jax.tree.map(lambda *x: jnp.stack(x), *[net.init(jax.random.PRNGKey(i), jnp.zeros((1, 96))) for i in
+                                                   range(2)])
+    probs = np.array([[0.5, 0.0, 0.0], [0.0, 0.25, 0.25]])  # member 0 in seat 0; member 1 in seat 1 or drawn
+    spec, params, desc = _pool(net, "featurized96", pop, None, probs, 0.0, 8)
+    assert isinstance(spec.policy, NetworkPolicy) and spec.seats == (0, 0, 0, 0, 1, 1, -1, -1)
+    assert desc == {"slots": 8, "members": [4, 4], "bc": 0, "fixed_seats": 6}
+    np.testing.assert_array_equal(params["params"]["Dense_0"]["kernel"][4], pop["params"]["Dense_0"]["kernel"][1])
+    bc_net = make_network("bc", hidden=(8,))
+    bc = (bc_net, bc_net.init(jax.random.PRNGKey(9), jnp.zeros((1, 62))), "featurized62")
+    spec, params, desc = _pool(net, "featurized96", pop, bc, probs, 0.25, 8)
+    assert isinstance(spec.policy, PoolPolicy) and desc["bc"] == 2 and spec.seats[-2:] == (-1, -1)
+    assert np.bincount(np.asarray(params.which)).tolist() == [6, 2]  # 6 population slots, 2 BC slots

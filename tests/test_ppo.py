@@ -428,3 +428,131 @@ def test_cli_warm_up_default_spans_the_run_and_can_be_turned_off():
     plain = argparse.ArgumentParser()
     add_ppo_args(plain)
     assert config_from_args(plain.parse_args([])).self_play_mix == (0, 0)
+
+
+# ---- partner pools for the AA study's cooperative models: fixed seats, mixed policies, warm starts, HSP rewards
+
+def test_fixed_partner_seats_put_each_partner_in_its_seat(tiny_run):
+    """A slot with a fixed seat always meets the learner in the other seat, episode after episode; a drawn slot
+    (-1) gets both seats; bad seat tuples are refused."""
+    cfg, _, result = tiny_run
+    pop = jax.tree.map(lambda *x: jnp.stack(x), *[result.checkpoints[k] for k in sorted(result.checkpoints)])
+    seats = (0, 1, -1, 0)
+    partner = PartnerSpec.of_network(result.network, cfg.obs, 4, seats=seats)
+    init, chunk, _ = make_train(ppo_config(**{**TINY_CFG, "total_env_steps": 8 * 100 * 2}), partner)
+    ts = jax.jit(init)(jax.random.PRNGKey(3))
+    run = jax.jit(chunk, static_argnums=1)
+    drawn = set()
+    for _ in range(3):  # each update ends every game: a new partner and seat per env each time
+        slot = np.asarray(ts.partner_perm)[np.arange(8) // 2]
+        for env, s in enumerate(slot):
+            if seats[s] >= 0:
+                assert int(ts.seat[env]) == 1 - seats[s], (env, s)
+            else:
+                drawn.add(int(ts.seat[env]))
+        ts, _, _ = run(ts, 1, pop)
+    assert drawn <= {0, 1}
+    with pytest.raises(ValueError, match="seats gives each of the 4 partners"):
+        PartnerSpec.of_network(result.network, cfg.obs, 4, seats=(0, 1))
+    with pytest.raises(ValueError, match="seats gives each"):
+        PartnerSpec.of_network(result.network, cfg.obs, 2, seats=(0, 2))
+
+
+def test_pool_policy_slots_play_their_own_policy_on_their_own_observation():
+    import dataclasses
+
+    from jaxcook.agents.policy import PoolPolicy, pool_slots
+    from jaxcook.env import Overcooked, make_params
+
+    @dataclasses.dataclass(frozen=True)
+    class Fixed:  # plays its params (+ offset); no observation
+        offset: int
+        obs: None = None
+
+        def init_carry(self, batch):
+            return ()
+
+        def act(self, params, obs, state, seat, carry, key, env_params):
+            return jnp.full(seat.shape, params + self.offset, jnp.int32), carry
+
+        def reset(self, carry, done):
+            return carry
+
+    @dataclasses.dataclass(frozen=True)
+    class Probe:  # an action computed from its own observation
+        obs: str = "featurized62"
+
+        def init_carry(self, batch):
+            return jnp.zeros((batch,), jnp.int32)
+
+        def act(self, params, obs, state, seat, carry, key, env_params):
+            return (obs.astype(jnp.int32).sum(-1) + params) % 6, carry + 1
+
+        def reset(self, carry, done):
+            return jnp.where(done, 0, carry)
+
+    env_params = make_params("cramped_room")
+    env = Overcooked(obs="featurized62")
+    _, state = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(jax.random.PRNGKey(0), 2), env_params)
+    seat = jnp.asarray([0, 1], jnp.int32)
+    pool = PoolPolicy((Fixed(0), Probe()))
+    slots = pool_slots([jnp.asarray([1, 2]), jnp.asarray([0, 3])], [(0, 0), (1, 1), (0, 1)])
+    assert np.asarray(slots.which).tolist() == [0, 1, 0]
+    obs = jax.vmap(env.observe, in_axes=(0, None))(state, env_params)  # [2, 2, 62]
+    expect_probe = [(int(obs[i, seat[i]].astype(jnp.int32).sum()) + 3) % 6 for i in range(2)]
+    for i, want in enumerate(([1, 1], expect_probe, [2, 2])):  # each slot acts on the same two games
+        one = jax.tree.map(lambda x, i=i: x[i], slots)
+        action, carry = pool.act(one, None, state, seat, pool.init_carry(2), jax.random.PRNGKey(i), env_params)
+        assert np.asarray(action).tolist() == list(want), i
+        assert np.asarray(carry[1]).tolist() == [1, 1]  # every member's memory moves on
+    with pytest.raises(ValueError, match="names model 2 of policy 0"):
+        pool_slots([jnp.asarray([1, 2]), jnp.asarray([0, 3])], [(0, 2)])
+
+
+def test_warm_start_trains_on_from_the_given_params_and_is_part_of_the_run(tmp_path, tiny_run):
+    cfg, _, result = tiny_run
+    trained = result.params  # [2 seeds, ...]
+    res = train_population(cfg, [0, 1], tmp_path / "warm", chunk_updates=12, eval_games=8, log=lambda s: None,
+                           max_updates=1, init_params=trained, init_info={"from": "tiny"})
+    # one update of 16 Adam steps at lr 3e-3 moves each weight by at most ~16 x lr from where it started
+    drift = max(float(jnp.abs(a - b).max()) for a, b in zip(jax.tree.leaves(res.params), jax.tree.leaves(trained)))
+    assert drift < 16 * 3e-3 * 1.5
+    fresh = train_population(cfg, [0, 1], tmp_path / "fresh", chunk_updates=12, eval_games=8, log=lambda s: None,
+                             max_updates=1)
+    far = max(float(jnp.abs(a - b).max()) for a, b in zip(jax.tree.leaves(fresh.params), jax.tree.leaves(trained)))
+    assert far > 10 * drift
+    assert json.loads((tmp_path / "warm" / "run.json").read_text())["init"] == {"from": "tiny"}
+    with pytest.raises(RunError, match="another run"):  # the init is part of the run's identity
+        train_population(cfg, [0, 1], tmp_path / "warm", chunk_updates=12, eval_games=8, log=lambda s: None,
+                         max_updates=1, init_params=trained, init_info={"from": "elsewhere"})
+    bad = jax.tree.map(lambda x: x[:1], trained)
+    with pytest.raises(RunError, match="init_params have shape"):
+        train_population(cfg, [0, 1], tmp_path / "bad", chunk_updates=12, eval_games=8, log=lambda s: None,
+                         max_updates=1, init_params=bad)
+
+
+def test_hsp_biased_reward_adds_each_players_weighted_own_events():
+    """Biased (HSP) learners: weights drawn per seed on the HSP events only, from {-s, 0, s}; the rollout's
+    rewards differ from the plain run's (same key, so the same games) by multiples of the scale only, and do
+    differ; an unknown mode is refused."""
+    from jaxcook.env.types import EVENT_TYPES
+    from jaxcook.rl.ppo import HSP_EVENTS, hsp_weights, make_trainer
+
+    ws = np.stack([np.asarray(hsp_weights(jax.random.PRNGKey(s), 10.0)) for s in range(16)])
+    idx = [EVENT_TYPES.index(e) for e in HSP_EVENTS]
+    assert set(np.unique(ws).tolist()) == {-10.0, 0.0, 10.0}
+    assert np.all(np.delete(ws, idx, axis=1) == 0) and len({w.tobytes() for w in ws}) >= 12  # 3^5 draws
+    base = {**TINY_CFG, "total_env_steps": 8 * 100 * 2}
+    biased = make_trainer(ppo_config(**base, biased_reward="hsp", biased_scale=5.0))
+    init = jax.jit(biased.init)
+    potting = EVENT_TYPES.index("potting_onion")
+    key = next(k for k in (jax.random.PRNGKey(s) for s in range(20)) if init(k).event_weights[potting] != 0)
+    rewards = {}
+    for mode, t in (("hsp", biased), ("none", make_trainer(ppo_config(**base)))):
+        _, (traj, _, _, _) = jax.jit(t.collect)(jax.jit(t.init)(key), None)  # random first policies pot now and then
+        rewards[mode] = np.asarray(traj.reward)
+    diff = rewards["hsp"] - rewards["none"]
+    assert np.any(diff != 0)
+    np.testing.assert_allclose(diff / 5.0, np.round(diff / 5.0), atol=1e-4)
+    with pytest.raises(ValueError, match="unknown biased_reward"):
+        ppo_config(biased_reward="greedy")

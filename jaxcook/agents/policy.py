@@ -25,6 +25,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from jaxcook.agents.scripted import greedy_action
+from jaxcook.env.env import Overcooked
 from jaxcook.env.types import NUM_ACTIONS, Action, EnvParams, State
 
 
@@ -187,6 +188,58 @@ class BCPolicy:
         if self.stuck_time == 0:
             return carry
         return _reset_where(init_history(done.shape[0], self.stuck_time), carry, done)
+
+
+@struct.dataclass
+class PoolParams:
+    """One slot of a :class:`PoolPolicy` population: every member policy's params and which one plays."""
+
+    members: tuple  # params of each of the pool's policies (the slot's own at ``which``, a filler elsewhere)
+    which: jax.Array  # int32 []: the policy this slot plays (a leading slot axis when stacked)
+
+
+@dataclasses.dataclass(frozen=True)
+class PoolPolicy:
+    """A partner population of several policies (e.g. self-play checkpoints and BC models, each reading its own
+    observation) as one policy: params are :class:`PoolParams` stacked over slots, and a slot plays
+    ``policies[which]``. Every member policy acts each step and the slot's is kept (a select, as ``vmap``
+    needs); their observations are computed from the state. Build the stacked slots with :func:`pool_slots`."""
+
+    policies: tuple
+    obs: None = None
+
+    def init_carry(self, batch: int):
+        return tuple(p.init_carry(batch) for p in self.policies)
+
+    def act(self, params: PoolParams, obs, state, seat, carry, key, env_params):
+        actions, carries = [], []
+        for i, (policy, k) in enumerate(zip(self.policies, jax.random.split(key, len(self.policies)))):
+            own = None
+            if policy.obs is not None:
+                both = jax.vmap(Overcooked(obs=policy.obs).observe, in_axes=(0, None))(state, env_params)
+                own = jnp.take_along_axis(both, seat.reshape((-1, 1) + (1,) * (both.ndim - 2)), axis=1)[:, 0]
+            a, c = policy.act(params.members[i], own, state, seat, carry[i], k, env_params)
+            actions.append(a)
+            carries.append(c)
+        return jnp.stack(actions)[params.which], tuple(carries)
+
+    def reset(self, carry, done):
+        return tuple(p.reset(c, done) for p, c in zip(self.policies, carry))
+
+
+def pool_slots(members: list, slots: list[tuple[int, int]]) -> PoolParams:
+    """PoolParams stacked over ``slots``: ``members[i]`` holds policy i's params stacked over its models, and slot
+    ``(i, j)`` plays model ``j`` of policy ``i`` (the other policies' entries hold their model 0, unused)."""
+    for i, j in slots:
+        if not 0 <= i < len(members):
+            raise ValueError(f"slot ({i}, {j}) names policy {i} of {len(members)}")
+        n = jax.tree.leaves(members[i])[0].shape[0] if jax.tree.leaves(members[i]) else 1
+        if not 0 <= j < n:
+            raise ValueError(f"slot ({i}, {j}) names model {j} of policy {i}'s {n}")
+    pick = [[j if i == which else 0 for which, j in slots] for i in range(len(members))]
+    stacked = tuple(jax.tree.map(lambda x, idx=idx: jnp.asarray(x)[jnp.asarray(idx)], m)
+                    for m, idx in zip(members, pick))
+    return PoolParams(members=stacked, which=jnp.asarray([i for i, _ in slots], jnp.int32))
 
 
 def _seat_pos_dir(state: State, seat: jax.Array) -> tuple[jax.Array, jax.Array]:

@@ -6,8 +6,9 @@ Each step the agent reads its partner's per-episode event counters (the simulato
 them by elapsed time to a full game (``features * horizon / t``), and computes the partner's convex weights
 against the archetypes exactly (:mod:`jaxcook.solvers.simplex`). Then, by ``rule``:
 
-* ``"sample"`` (the study's rule): act with the cooperative model drawn with those weights, afresh each step;
-* ``"mix"``: sample from the weighted mixture of the models' action distributions;
+* ``"sample"`` (the paper's rule): act with the cooperative model drawn with those weights, afresh each step;
+* ``"mix"`` (the default, :data:`DEFAULT_RULE`): sample from the weighted mixture of the models' action
+  distributions;
 * ``"ema"``: as ``"sample"``, with the weights smoothed by an exponential moving average (``smoothing``);
 * ``"hysteresis"``: keep the current model until another's weight beats it by ``margin``, then switch to the
   heaviest (cures the study's "indecision" between near-even mixtures).
@@ -30,6 +31,9 @@ from jaxcook.archetypes.playdata import FEATURE_MATRIX
 from jaxcook.solvers.simplex import SimplexProjector, project
 
 RULES = ("sample", "mix", "ema", "hysteresis")
+#: the rule the AA agent plays by unless told otherwise: ``"mix"`` scored highest with unseen and human-proxy
+#: partners of the rules measured, without the indecision of per-step model draws (docs/aa_study.md)
+DEFAULT_RULE = "mix"
 
 
 @struct.dataclass
@@ -45,6 +49,7 @@ class AACarry:
     switches: jax.Array  # int32 [B]: times the acting model changed this episode
     features: jax.Array  # float32 [B, 4]: the partner's features so far (unscaled)
     settled_at: jax.Array  # int32 [B]: the last step at which the heaviest archetype changed
+    usage: jax.Array  # int32 [B, K]: steps each model acted this episode (the heaviest, for "mix")
 
 
 def partner_features(state, seat: jax.Array) -> jax.Array:
@@ -60,7 +65,7 @@ class AAAgent:
     network: Any
     obs: str
     num_models: int
-    rule: str = "sample"
+    rule: str = DEFAULT_RULE
     smoothing: float = 0.05  # "ema": weight of the newest alignment
     margin: float = 0.2  # "hysteresis": how much heavier another model must be to take over
     horizon: int = 400
@@ -73,7 +78,7 @@ class AAAgent:
         k = self.num_models
         return AACarry(weights=jnp.full((batch, k), 1.0 / k, jnp.float32), current=jnp.zeros((batch,), jnp.int32),
                        switches=jnp.zeros((batch,), jnp.int32), features=jnp.zeros((batch, 4), jnp.float32),
-                       settled_at=jnp.zeros((batch,), jnp.int32))
+                       settled_at=jnp.zeros((batch,), jnp.int32), usage=jnp.zeros((batch, k), jnp.int32))
 
     def alignment(self, params: AAParams, state, seat) -> tuple[jax.Array, jax.Array]:
         """(features so far [B, 4], convex weights [B, K] of the time-scaled features)."""
@@ -109,8 +114,9 @@ class AAAgent:
         switches = carry.switches + (started & (model != carry.current)).astype(jnp.int32)
         lead_changed = started & (jnp.argmax(w, -1) != jnp.argmax(carry.weights, -1))
         settled_at = jnp.where(lead_changed, state.time.astype(jnp.int32), carry.settled_at)
+        usage = carry.usage + jax.nn.one_hot(model, self.num_models, dtype=jnp.int32)
         carry = AACarry(weights=w, current=model.astype(jnp.int32), switches=switches, features=feats,
-                        settled_at=settled_at)
+                        settled_at=settled_at, usage=usage)
         return action.astype(jnp.int32).reshape(b), carry
 
     def reset(self, carry: AACarry, done):

@@ -7,6 +7,8 @@ in the units the archetypes were fitted in (the data divided by their overall RM
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
 import json
 from collections.abc import Sequence
 from pathlib import Path
@@ -16,12 +18,17 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxcook.agents.loading import checkpoint_paths, load_policies
-from jaxcook.archetypes.agent import AAAgent, AAParams
+from jaxcook.agents.play import play
+from jaxcook.agents.policy import BCPolicy, NetworkPolicy, PoolPolicy, pool_slots
+from jaxcook.archetypes.agent import DEFAULT_RULE, AAAgent, AAParams
+from jaxcook.archetypes.playdata import study_features
+from jaxcook.env import make_params
+from jaxcook.human.bc import load_bc
 from jaxcook.io.checkpoints import read_metadata
 from jaxcook.io.tables import load_table
 from jaxcook.rl.ppo import PartnerSpec
 from jaxcook.rl.runs import train_population
-from jaxcook.solvers.simplex import simplex_projector
+from jaxcook.solvers.simplex import simplex_lstsq, simplex_projector
 
 
 def closest_members(table: dict, features: Sequence[str], archetypes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -32,6 +39,47 @@ def closest_members(table: dict, features: Sequence[str], archetypes: np.ndarray
     rms = np.sqrt(np.mean((x - x.mean(0)) ** 2)) or 1.0
     dist = np.linalg.norm((np.asarray(archetypes)[:, None, :] - means[None]) / rms, axis=-1)  # [K, M]
     return members[np.argmin(dist, axis=1)], dist
+
+
+def member_weights(table: dict, features: Sequence[str], archetypes: np.ndarray) -> np.ndarray:
+    """float64 [K, M, 2]: each population member's mean convex weight on each archetype over its play-data rows in
+    each seat (the rows' exact alignment, as the AA agent computes it online), members in index order. Seats
+    matter: in self-play a member often takes one role in seat 0 and the other in seat 1."""
+    x = np.stack([table[f] for f in features], 1).astype(np.float64)
+    w = np.asarray(simplex_lstsq(x.astype(np.float32), np.asarray(archetypes, np.float32)), np.float64)  # [N, K]
+    members = np.unique(table["member"])
+    out = np.zeros((w.shape[1], len(members), 2))
+    for i, m in enumerate(members):
+        for seat in (0, 1):
+            rows = (table["member"] == m) & (table["seat"] == seat)
+            out[:, i, seat] = w[rows].mean(0) if rows.any() else w[table["member"] == m].mean(0)
+    return out
+
+
+def neighbourhood(weights: np.ndarray, sharpen: float = 2.0, generalist_share: float = 0.25) -> np.ndarray:
+    """float64 [K, M, 3]: each archetype model's partner distribution over (population member, the member's
+    seat: 0, 1 or -1 = drawn per episode). The archetype's *neighbourhood* (``1 - generalist_share``): (member,
+    seat) in proportion to the member's weight on the archetype in that seat raised to ``sharpen`` (the nearest
+    heaviest); the rest uniform over members in a drawn seat (so every model still meets every partner)."""
+    if not 0 <= generalist_share <= 1:
+        raise ValueError(f"generalist_share is in [0, 1], got {generalist_share}")
+    w = np.maximum(np.asarray(weights, np.float64), 0.0) ** sharpen  # [K, M, 2]
+    w = w / np.maximum(w.sum((1, 2), keepdims=True), 1e-300)
+    uniform = np.full(w.shape[:2] + (1,), 1.0 / w.shape[1])
+    return np.concatenate([(1 - generalist_share) * w, generalist_share * uniform], axis=2)
+
+
+def deal_slots(probs: Sequence[float], slots: int) -> np.ndarray:
+    """int [slots]: indices dealt so that index i fills round(probs[i] * slots) of them (largest remainders; the
+    counts add up to ``slots``), in index order."""
+    p = np.asarray(probs, np.float64)
+    if p.ndim != 1 or (p < 0).any() or p.sum() <= 0:
+        raise ValueError(f"probs must be nonnegative with a positive sum, got {p}")
+    want = p / p.sum() * slots
+    counts = np.floor(want).astype(int)
+    for i in np.argsort(-(want - counts), kind="stable")[: slots - counts.sum()]:
+        counts[i] += 1
+    return np.repeat(np.arange(len(p)), counts)
 
 
 def _read_json(path: str | Path, what: str, keys: Sequence[str]) -> dict:
@@ -52,7 +100,7 @@ def load_archetypes(path: str | Path) -> dict:
     return d
 
 
-def make_aa_agent(network, obs: str, model_params: Sequence, archetypes: np.ndarray, rule: str = "sample",
+def make_aa_agent(network, obs: str, model_params: Sequence, archetypes: np.ndarray, rule: str = DEFAULT_RULE,
                   horizon: int = 400, **options) -> tuple[AAAgent, AAParams]:
     """The AA agent and its params from K cooperative models (one network) and the K archetypes."""
     archetypes = np.asarray(archetypes, np.float64)
@@ -65,11 +113,85 @@ def make_aa_agent(network, obs: str, model_params: Sequence, archetypes: np.ndar
     return agent, AAParams(models=stacked, projector=simplex_projector(archetypes, dtype=np.float32))
 
 
-def train_coop_models(population_dir: str | Path, archetypes_path: str | Path, playdata_path: str | Path, config,
-                      run_dir: str | Path, seed: int = 0, chunk_updates: int = 25, log=print) -> dict:
-    """For each archetype: the closest population member, and a PPO agent trained against it (one resumable
-    run each, ``<run_dir>/archetype{k}``). Writes and returns ``<run_dir>/coop.json``."""
+@dataclasses.dataclass(frozen=True)
+class CoopRecipe:
+    """How the cooperative models are trained (``train/coop.py``'s defaults; measured in docs/aa_study.md).
 
+    Each archetype's model is a best response to the archetype's *neighbourhood*: population members drawn in
+    proportion to their weight on the archetype (``sharpen``ed, mixed with the uniform draw at
+    ``generalist_share``) and, at ``human_share``, the BC model of the human train split, fine-tuned from a
+    generalist (the FCP agent) so every model starts able to play with anyone. With ``human_model`` one more
+    model is trained for human-like partners (BC at ``human_model_share``, the uniform population otherwise),
+    and the AA agent gets one more archetype for it: the BC model's own features in games with the generalist.
+    """
+
+    sharpen: float = 2.0
+    generalist_share: float = 0.25
+    human_share: float = 0.25
+    human_model: bool = True
+    human_model_share: float = 0.75
+    human_point_games: int = 32
+
+    def validate(self) -> CoopRecipe:
+        for name in ("generalist_share", "human_share", "human_model_share"):
+            if not 0 <= getattr(self, name) <= 1:
+                raise ValueError(f"{name} is a share in [0, 1], got {getattr(self, name)}")
+        if self.sharpen < 0:
+            raise ValueError(f"sharpen must be >= 0, got {self.sharpen}")
+        if self.human_point_games < 1:
+            raise ValueError(f"human_point_games must be >= 1, got {self.human_point_games}")
+        return self
+
+
+def _pool(pop_net, pop_obs: str, pop_params, bc, member_probs: np.ndarray, bc_share: float, slots: int):
+    """(PartnerSpec, stacked slot params, description): ``slots`` partners dealt from the population by
+    ``member_probs`` [M, 3] (member, seat 0 / 1 / drawn; :func:`neighbourhood`) and, at ``bc_share``, the BC model
+    ``bc = (network, params, obs)`` (in a drawn seat)."""
+    probs = np.asarray(member_probs, np.float64)
+    m = probs.shape[0]
+    flat = np.concatenate([(1 - bc_share) * probs.ravel() / probs.sum(), [bc_share if bc else 0.0]])
+    dealt = deal_slots(flat, slots)
+    is_bc = dealt == 3 * m
+    member, seat_code = np.divmod(np.where(is_bc, 0, dealt), 3)
+    seats = tuple(int(-1 if b or c == 2 else c) for b, c in zip(is_bc, seat_code))
+    counts = np.bincount(member[~is_bc], minlength=m)
+    desc = {"slots": int(slots), "members": counts.tolist(), "bc": int(is_bc.sum()),
+            "fixed_seats": int(sum(x >= 0 for x in seats))}
+    if not is_bc.any():  # the population only: one network, its members repeated over the slots
+        spec = PartnerSpec.of_network(pop_net, pop_obs, slots, seats=seats)
+        return spec, jax.tree.map(lambda x: jnp.asarray(x)[jnp.asarray(member)], pop_params), desc
+    bc_net, bc_params, bc_obs = bc
+    policy = PoolPolicy((NetworkPolicy(pop_net, pop_obs), BCPolicy(bc_net, obs=bc_obs)))
+    slot_list = [(1, 0) if b else (0, int(i)) for b, i in zip(is_bc, member)]
+    params = pool_slots([pop_params, jax.tree.map(lambda x: jnp.asarray(x)[None], bc_params)], slot_list)
+    return PartnerSpec(policy=policy, size=slots, seats=seats), params, desc
+
+
+def human_point(env_params, generalist, generalist_params, bc, key, games: int, horizon: int) -> np.ndarray:
+    """float64 [4]: the BC model's mean study features in games with the generalist (both seats): where a
+    human-like partner sits in the archetypes' space, as the AA agent measures partners (in its own games)."""
+    bc_net, bc_params, bc_obs = bc
+    partner = BCPolicy(bc_net, obs=bc_obs)
+
+    def seat(s, k):
+        final = play(env_params, generalist, generalist_params, partner, bc_params, k, games, s, horizon)
+        return final.event_counts[:, 1 - s]  # the BC model's counters [games, E]
+
+    counts = jax.jit(jax.vmap(seat))(jnp.arange(2), jax.random.split(key))
+    return np.asarray(study_features(np.asarray(counts, np.float32)), np.float64).reshape(-1, 4).mean(0)
+
+
+def train_coop_models(population_dir: str | Path, archetypes_path: str | Path, playdata_path: str | Path, config,
+                      run_dir: str | Path, *, init: str | Path, bc: str | Path | None = None,
+                      recipe: CoopRecipe = CoopRecipe(), seed: int = 0, chunk_updates: int = 25, log=print) -> dict:
+    """One cooperative model per archetype (and one for human-like partners, with ``recipe.human_model`` and a BC
+    model ``bc``), each a resumable run ``<run_dir>/archetype{k}`` (``<run_dir>/human``) fine-tuned from the
+    generalist ``init`` (a checkpoint, or a run directory: its final checkpoint) against its partner pool (see
+    :class:`CoopRecipe`; every env is one pool slot, so ``config.num_envs`` slots). Writes and returns
+    ``<run_dir>/coop.json`` (archetypes, the human point, each model's pool and final training return)."""
+    recipe = recipe.validate()
+    if (recipe.human_model or recipe.human_share > 0) and bc is None:
+        raise ValueError("the recipe trains with a BC model of human play: give bc (runs/bc/<layout>/train/model.ckpt)")
     arch = load_archetypes(archetypes_path)
     table, meta = load_table(playdata_path)
     paths = checkpoint_paths([population_dir])
@@ -78,28 +200,70 @@ def train_coop_models(population_dir: str | Path, archetypes_path: str | Path, p
         raise ValueError(f"the population was trained on {pmeta['layout']}, the config says {config.layout}")
     if meta.get("members") and list(meta["members"]) != list(names):
         raise ValueError(f"{playdata_path} was recorded with other members than {population_dir}")
-    members, dist = closest_members(table, arch["features"], arch["archetypes"])
+    init_path = Path(init)
+    if init_path.is_dir():
+        finals = checkpoint_paths([init_path], final_only=True)
+        if len(finals) != 1:
+            raise ValueError(f"{init}: expected one final checkpoint (a one-seed run such as FCP's stage 2), "
+                             f"found {len(finals)}")
+        init_path = finals[0]
+    _, init_params, init_net, imeta = load_policies([init_path])
+    for key in ("layout", "obs", "hidden", "network"):
+        want = pmeta[key] if key == "layout" else getattr(config, key)
+        got = imeta[key]
+        if (list(got) if isinstance(got, (list, tuple)) else got) != (list(want) if isinstance(want, tuple) else want):
+            raise ValueError(f"{init_path}: the generalist's {key} is {got!r}, the cooperative models' is {want!r}")
+    bc_model = None
+    if bc is not None:
+        bc_net, bc_params, bmeta = load_bc(bc, layout=pmeta["layout"])
+        bc_model = (bc_net, bc_params, bmeta["obs"])
+    weights = member_weights(table, arch["features"], arch["archetypes"])  # [K, M]
+    pools = neighbourhood(weights, recipe.sharpen, recipe.generalist_share)
+    k_arch = len(pools)
+    archetypes = np.asarray(arch["archetypes"], np.float64)
+    plans = [(f"archetype{k}", k, pools[k], recipe.human_share) for k in range(k_arch)]
+    hpoint = None
+    if recipe.human_model:
+        env_params = make_params(config.layout, config.rules, horizon=config.horizon, cook_time=config.cook_time)
+        gen = NetworkPolicy(init_net, imeta["obs"])
+        hpoint = human_point(env_params, gen, jax.tree.map(lambda x: x[0], init_params), bc_model,
+                             jax.random.PRNGKey(seed + 7), recipe.human_point_games, config.horizon)
+        archetypes = np.concatenate([archetypes, hpoint[None]])
+        uniform = np.zeros((len(names), 3))
+        uniform[:, 2] = 1.0 / len(names)
+        plans.append(("human", k_arch, uniform, recipe.human_model_share))
+        log(f"the human archetype (BC's features with the generalist): {np.round(hpoint, 2).tolist()}")
     run_dir = Path(run_dir)
-    out = {"archetypes": arch["archetypes"].tolist(), "features": arch["features"], "population": str(population_dir),
-           "playdata": str(playdata_path), "models": []}
-    for k, m in enumerate(members):
-        m = int(m)
-        log(f"== archetype {k + 1}/{len(members)}: partner {names[m]} (distance {dist[k, m]:.2f})")
-        partner = PartnerSpec.of_network(net, pmeta["obs"], 1)
-        params = jax.tree.map(lambda x, m=m: x[m:m + 1], stacked)
-        res = train_population(config, [seed], run_dir / f"archetype{k}", partner=partner, partner_params=params,
-                               partner_info={"member": names[m], "path": str(paths[m]), "archetype": k},
-                               chunk_updates=chunk_updates, allow_finished=True, log=log,
-                               title=f"cooperative model for archetype {k + 1}", kind="coop")
+    out = {"archetypes": archetypes.tolist(), "features": arch["features"], "population": str(population_dir),
+           "playdata": str(playdata_path), "init": str(init_path), "bc": None if bc is None else str(bc),
+           "recipe": dataclasses.asdict(recipe), "human_archetype": None if hpoint is None else k_arch,
+           "member_weights": weights.tolist(), "models": []}
+    bc_info = None if bc is None else {"path": str(bc), "sha256": _digest(bc)}
+    init_info = {"path": str(init_path), "sha256": _digest(init_path)}
+    for name, k, probs, share in plans:
+        partner, params, desc = _pool(net, pmeta["obs"], stacked, bc_model, probs, share, config.num_envs)
+        seat_names = ("seat 0", "seat 1", "either seat")
+        top = np.argsort(-probs.ravel())[:3]
+        log(f"== {name} ({k + 1}/{len(plans)}): {desc['bc']}/{desc['slots']} slots BC, the heaviest partners "
+            + ", ".join(f"{names[i // 3]} in {seat_names[i % 3]} {probs.ravel()[i] * (1 - share):.0%}" for i in top))
+        info = {"pool": desc, "members": list(names), "archetype": k, "bc": bc_info if desc["bc"] else None}
+        res = train_population(config, [seed], run_dir / name, partner=partner, partner_params=params,
+                               partner_info=info, chunk_updates=chunk_updates, allow_finished=True, log=log,
+                               title=f"cooperative model: {name}", kind="coop", init_params=init_params,
+                               init_info=init_info)
         final = max(res.checkpoint_paths, key=lambda key: key[1])
-        out["models"].append({"archetype": k, "partner": names[m], "partner_path": str(paths[m]),
-                              "run_dir": str(run_dir / f"archetype{k}"), "model": str(res.checkpoint_paths[final]),
-                              "final_return_with_partner": float(res.metrics["episode_return"][0, -1])})
+        out["models"].append({"archetype": k, "name": name, "pool": desc, "run_dir": str(run_dir / name),
+                              "model": str(res.checkpoint_paths[final]),
+                              "final_return_with_partners": float(res.metrics["episode_return"][0, -1])})
     (run_dir / "coop.json").write_text(json.dumps(out, indent=1))
     return out
 
 
-def load_aa_agent(coop_json: str | Path, rule: str = "sample", **options):
+def _digest(path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
+
+
+def load_aa_agent(coop_json: str | Path, rule: str = DEFAULT_RULE, **options):
     """``(AAAgent, AAParams)`` from the ``coop.json`` of :func:`train_coop_models`."""
     d = _read_json(coop_json, "a coop.json from train/coop.py", ("models", "archetypes"))
     names, stacked, net, meta = load_policies([Path(m["model"]) for m in d["models"]])

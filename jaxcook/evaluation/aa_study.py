@@ -41,6 +41,7 @@ def _pair_games(env_params, agent, agent_params, partner, partner_params, keys, 
         if isinstance(agent, AAAgent):
             out["switches"] = carry.switches
             out["settled_at"] = carry.settled_at
+            out["usage"] = carry.usage  # [games, K] steps each model acted
         return out
 
     return over_pairs(one, agent_params, partner_params, keys)
@@ -120,6 +121,8 @@ def run_study(env_params, agents: dict, partner_groups: dict, key, games: int = 
             if "switches" in r:
                 cell["switches"] = float(r["switches"].mean())
                 cell["settled_at"] = float(r["settled_at"].mean())
+                u = r["usage"].astype(np.float64)  # [A, P, 2, games, K]
+                cell["usage"] = (u.sum(axis=(0, 2, 3)) / u.sum(axis=(0, 2, 3, 4))[:, None]).tolist()  # [P, K]
             row[gn] = cell
         row["all"] = summarise(np.concatenate([raw[(an, gn)]["score"].ravel() for gn in partner_groups]))
         table[an] = row
@@ -129,6 +132,73 @@ def run_study(env_params, agents: dict, partner_groups: dict, key, games: int = 
     tests = paired_tests({an: np.concatenate([cells[an][gn] for gn in partner_groups]) for an in agents})
     return {"table": table, "tests": tests, "groups": list(partner_groups), "agents": list(agents),
             "games": games, "cells": cells}
+
+
+@functools.partial(jax.jit, static_argnames=("agent", "partner", "games", "horizon"))
+def _partner_counts(env_params, agent, agent_params, partner, partner_params, keys, games: int, horizon: int):
+    def one(pa, pb, seat, k):
+        state, _, _ = play_with_stats(env_params, agent, pa, partner, pb, k, games, seat, horizon)
+        return jnp.where(seat == 0, state.event_counts[:, 1], state.event_counts[:, 0])  # the partner's [games, E]
+
+    return over_pairs(one, agent_params, partner_params, keys)
+
+
+def partner_weights(env_params, generalist, generalist_params, partner_groups: dict, archetypes, key,
+                    games: int = 16, horizon: int = 400) -> dict:
+    """{group: float64 [P, K]}: each partner's archetype weights as an agent that plays well sees them: the partner's
+    study features in ``games`` full games (each seat) with the ``generalist`` (one member, params unstacked),
+    aligned exactly against ``archetypes`` per game, averaged. What the oracle of :func:`diagnose` knows."""
+    from jaxcook.archetypes.playdata import study_features
+    from jaxcook.solvers.simplex import simplex_lstsq
+
+    gp = jax.tree.map(lambda x: jnp.asarray(x)[None], generalist_params)
+    out = {}
+    for name, (policy, params) in partner_groups.items():
+        key, k = jax.random.split(key)
+        pp = params if jax.tree.leaves(params) else None
+        counts = np.asarray(_partner_counts(env_params, generalist, gp, policy, pp, _pair_keys(k, 1, _size(params)),
+                                            games=games, horizon=horizon))[0]  # [P, 2, games, E]
+        feats = study_features(counts.astype(np.float32))
+        w = np.asarray(simplex_lstsq(feats, np.asarray(archetypes, np.float32)), np.float64)  # [P, 2, games, K]
+        out[name] = w.mean(axis=(1, 2))
+    return out
+
+
+def diagnose(res: dict, weights: dict, models: list[str], aa_agents: list[str]) -> dict:
+    """Where the AA agent's points go, per partner group: each cooperative model alone (``models``: agent names
+    in archetype order), the best of them, the *oracle* (each partner met by the model its known archetype
+    weights point to, ``weights`` from :func:`partner_weights`), and each AA agent with the share of steps it
+    acted with the oracle's model. Means over the group's (partner, seat) cells."""
+    out = {}
+    for g, w in weights.items():
+        if g not in res["groups"]:
+            continue
+        cells = {a: np.asarray(res["cells"][a][g], np.float64).reshape(-1, 2) for a in [*models, *aa_agents]}
+        pick = np.argmax(w, axis=1)  # [P]
+        alone = {m: float(cells[m].mean()) for m in models}
+        oracle = np.stack([cells[models[k]][p] for p, k in enumerate(pick)])
+        row = {"alone": alone, "best_alone": max(alone, key=alone.get), "oracle": float(oracle.mean()),
+               "oracle_models": np.bincount(pick, minlength=len(models)).tolist(), "aa": {}}
+        for a in aa_agents:
+            usage = np.asarray(res["table"][a][g]["usage"])  # [P, K]
+            row["aa"][a] = {"score": float(cells[a].mean()), "with_oracle_model": float(usage[np.arange(len(pick)),
+                                                                                            pick].mean()),
+                            "usage": usage.mean(0).tolist()}
+        out[g] = row
+    return out
+
+
+def format_diagnosis(diag: dict, models: list[str]) -> str:
+    short = [m.split(": ", 1)[-1] for m in models]
+    lines = ["| partners | " + " | ".join(f"{m} alone" for m in short) + " | oracle (models chosen) | " +
+             "AA rules: score (steps with the oracle's model) |", "|---|" + "---|" * (len(models) + 2)]
+    for g, row in diag.items():
+        alone = " | ".join(f"**{row['alone'][m]:.1f}**" if m == row["best_alone"] else f"{row['alone'][m]:.1f}"
+                           for m in models)
+        aa = "; ".join(f"{a.replace('AA ', '')} {v['score']:.1f} ({v['with_oracle_model']:.0%})"
+                       for a, v in row["aa"].items())
+        lines.append(f"| {g} | {alone} | {row['oracle']:.1f} ({', '.join(map(str, row['oracle_models']))}) | {aa} |")
+    return "\n".join(lines)
 
 
 def mean_ci(x, level: float = 0.95) -> dict:

@@ -27,6 +27,7 @@ from flax import struct
 from jaxcook.agents.networks import make_network
 from jaxcook.agents.policy import NetworkPolicy
 from jaxcook.env import Overcooked, make_params
+from jaxcook.env.types import EVENT_TYPES, NUM_EVENTS
 from jaxcook.io.config import build_config
 
 
@@ -75,6 +76,11 @@ class PPOConfig:
     partner_rounds: int = 4
     horizon: int = 400
     cook_time: int = 20
+    # biased agents (HSP, Yu et al. 2023): "hsp" adds to each player's reward a weighted count of its own events
+    # (:data:`HSP_EVENTS`), the weights drawn per seed from {-1, 0, +1} x ``biased_scale`` (a seed is one biased
+    # agent; its weights are in its checkpoints' metadata); "none": the game's reward only
+    biased_reward: str = "none"
+    biased_scale: float = 5.0
 
     @property
     def steps_per_update(self) -> int:
@@ -129,10 +135,26 @@ class PPOConfig:
                 f"a cycle schedule goes round the partners >= 2 times, got partner_rounds={self.partner_rounds}")
         if self.network == "mlp" and not self.obs.startswith("featurized"):
             raise ValueError(f"the mlp network takes a featurized observation, not {self.obs!r}")
+        if self.biased_reward not in BIASED_REWARDS:
+            raise ValueError(f"unknown biased_reward {self.biased_reward!r}; use one of {BIASED_REWARDS}")
         return self
 
 
 PARTNER_SCHEDULES = ("episode", "block", "cycle")
+BIASED_REWARDS = ("none", "hsp")
+#: the events a biased (HSP) agent's reward weighs: potting, fetching a needed dish, plating, serving, and putting
+#: an onion down while the pots are full. Each is limited by the game (an onion a pot can take, a soup to plate, a
+#: dish while none waits on a counter), so no weight pays for a loop of pick-up and put-down (plain pick-ups and
+#: drops would: their biased agents never cook)
+HSP_EVENTS = ("potting_onion", "useful_dish_pickup", "soup_pickup", "soup_delivery", "useful_onion_drop")
+
+
+def hsp_weights(key: jax.Array, scale: float) -> jax.Array:
+    """float32 [NUM_EVENTS]: one biased agent's event weights, each of :data:`HSP_EVENTS` drawn uniformly from
+    {-scale, 0, +scale}, the other events 0."""
+    idx = jnp.asarray([EVENT_TYPES.index(e) for e in HSP_EVENTS])
+    draw = (jax.random.randint(key, (len(HSP_EVENTS),), -1, 2) * scale).astype(jnp.float32)
+    return jnp.zeros((NUM_EVENTS,), jnp.float32).at[idx].set(draw)
 SHUFFLES = ("samples", "steps")
 
 
@@ -163,11 +185,18 @@ class PartnerSpec:
 
     policy: Any
     size: int
+    # the partner's seat in each slot (0 or 1; -1: drawn per episode, as for every slot when empty): a partner
+    # whose play depends on its seat (a role it took in self-play) is met in the seat it plays that role in
+    seats: tuple[int, ...] = ()
+
+    def __post_init__(self):
+        if self.seats and (len(self.seats) != self.size or any(s not in (-1, 0, 1) for s in self.seats)):
+            raise ValueError(f"seats gives each of the {self.size} partners a seat in {{-1, 0, 1}}, got {self.seats}")
 
     @classmethod
-    def of_network(cls, network, obs: str, size: int) -> PartnerSpec:
+    def of_network(cls, network, obs: str, size: int, seats: tuple[int, ...] = ()) -> PartnerSpec:
         """A population of one network reading ``obs`` (e.g. self-play checkpoints), sampled each step."""
-        return cls(policy=NetworkPolicy(network, obs), size=size)
+        return cls(policy=NetworkPolicy(network, obs), size=size, seats=tuple(seats))
 
 
 class Transition(NamedTuple):
@@ -229,6 +258,9 @@ class TrainState:
     # than the horizon) still reports the return its learner last reached, as JaxMARL's
     # ``returned_episode_returns`` does
     last_return: jax.Array
+    # float32 [NUM_EVENTS]: this learner's biased-reward weights (``biased_reward="hsp"``; ``()`` otherwise, so the
+    # state of an ordinary run is what it was before the field)
+    event_weights: Any = ()
 
 
 def _permutation(key: jax.Array, size: int) -> jax.Array:
@@ -308,6 +340,7 @@ def make_trainer(config: PPOConfig, partner: PartnerSpec | None = None) -> Train
     s = n * 2 if self_play else n
     ckpt_updates = jnp.asarray(config.checkpoint_updates, jnp.int32)
     mix = config.self_play_mix[1] > 0
+    biased = config.biased_reward == "hsp"
     sequential = partner is not None and config.partner_schedule != "episode"
     if partner is not None:
         if n % partner.size and not sequential:
@@ -337,11 +370,21 @@ def make_trainer(config: PPOConfig, partner: PartnerSpec | None = None) -> Train
         else:
             seat = jax.random.randint(k_seat, (n,), 0, 2, dtype=jnp.int32)
             perm = _permutation(k_perm, partner.size)
+            seat = slot_seats(seat, perm)
             pcarry = policy.init_carry(n)
         self_partner = jnp.full((n,), mix and partner is not None)
+        weights = hsp_weights(jax.random.fold_in(key, 7), config.biased_scale) if biased else ()
         return TrainState(params=params, opt_state=tx.init(params), env_state=env_state, obs=obs, key=key,
                           update=jnp.int32(0), seat=seat, partner_perm=perm, partner_carry=pcarry,
-                          self_partner=self_partner, last_return=jnp.zeros((n,), jnp.float32))
+                          self_partner=self_partner, last_return=jnp.zeros((n,), jnp.float32),
+                          event_weights=weights)
+
+    def slot_seats(seat, perm):
+        """The learner's seats with the partner slots' fixed seats applied (``partner.seats``; as drawn else)."""
+        if partner is None or not partner.seats:
+            return seat
+        fixed = jnp.asarray(partner.seats, jnp.int32)[perm[jnp.arange(n) // g]]  # each env's partner's seat
+        return jnp.where(fixed >= 0, 1 - fixed, seat).astype(jnp.int32)
 
     def learner_view(obs, seat):
         """[N, 2, ...] -> the learner's streams: both seats (self-play) or its seat per env."""
@@ -399,11 +442,14 @@ def make_trainer(config: PPOConfig, partner: PartnerSpec | None = None) -> Train
             shaped_seats = info.shaped_by_player  # [N, 2]
             if config.team_shaping:
                 shaped_seats = jnp.broadcast_to(jnp.sum(shaped_seats, -1, keepdims=True), (n, 2))
+            seat_reward = f * shaped_seats
+            if biased:  # each player's own events, weighted (not annealed: the bias is the agent's character)
+                seat_reward = seat_reward + info.events.astype(jnp.float32) @ ts.event_weights
             if self_play:
-                reward = (sparse[:, None] + f * shaped_seats).reshape(s)
+                reward = (sparse[:, None] + seat_reward).reshape(s)
                 done_s = jnp.repeat(done, 2)
             else:
-                reward = sparse + f * jnp.take_along_axis(shaped_seats, seat[:, None], axis=1)[:, 0]
+                reward = sparse + jnp.take_along_axis(seat_reward, seat[:, None], axis=1)[:, 0]
                 done_s = done
 
             def final_values(_):
@@ -412,10 +458,11 @@ def make_trainer(config: PPOConfig, partner: PartnerSpec | None = None) -> Train
             bootstrap = jax.lax.cond(jnp.any(done), final_values, lambda _: jnp.zeros((s,)), None)
             tr = Transition(obs=flat, action=action, log_prob=log_prob, value=value, reward=reward,
                             done=done_s, bootstrap=jnp.where(done_s, bootstrap, 0.0))
-            if not self_play:  # a new episode: a new seat per env and a new partner per group
-                seat = jnp.where(done, jax.random.randint(k_seat, (n,), 0, 2, dtype=jnp.int32), seat)
+            if not self_play:  # a new episode: a new partner per group and a new seat per env
                 if not sequential:
                     perm = jnp.where(jnp.any(done), _permutation(k_perm, partner.size), perm)
+                new_seat = slot_seats(jax.random.randint(k_seat, (n,), 0, 2, dtype=jnp.int32), perm)
+                seat = jnp.where(done, new_seat, seat)
                 pcarry = policy.reset(pcarry, done)
                 if mix:
                     self_partner = jnp.where(done, jax.random.uniform(k_mix, (n,)) < p_self, self_partner)

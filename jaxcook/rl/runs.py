@@ -22,6 +22,7 @@ import numpy as np
 
 from jaxcook.agents.play import play_games
 from jaxcook.env import Overcooked, make_params
+from jaxcook.env.types import EVENT_TYPES
 from jaxcook.io.checkpoints import CheckpointError, load_checkpoint, read_metadata, save_checkpoint
 from jaxcook.rl.distributed import agree, broadcast_tree, is_lead, on_lead, process_count, to_host
 from jaxcook.rl.ppo import PartnerSpec, PPOConfig, make_trainer, program_options
@@ -395,13 +396,18 @@ def train_population(
     shard: bool = True,
     partner_info: dict | None = None,
     max_updates: int | None = None,
+    init_params=None,
+    init_info: dict | None = None,
 ) -> RunResult:
     """Train one PPO learner per seed (vmapped together), resuming from ``run_dir`` if it holds this run.
 
     ``partner_info`` (JSON-able) names the partners (e.g. BC model files and digests): it is part of the run's
     identity (a resume with other partners is refused) and is copied into every checkpoint's metadata.
     ``max_updates``: train at most this many updates in this call, then save and return (the run is resumed by
-    the same call; ``result.finished`` says whether it is done).
+    the same call; ``result.finished`` says whether it is done). ``init_params`` (stacked over seeds, the config's
+    network) start the learners from trained params instead of a fresh init (a fine-tune; the optimiser starts
+    afresh); ``init_info`` (JSON-able, e.g. the checkpoint it came from) is part of the run's identity, as
+    ``partner_info`` is.
 
     In a ``jax.distributed`` run every process calls this with the same arguments (checked): the state is
     sharded across the devices of all processes, and process 0 alone reads and writes ``run_dir`` and logs
@@ -415,6 +421,8 @@ def train_population(
     meta = {"config": config_dict(config), "seeds": seeds, "kind": kind}
     if partner_info is not None:
         meta["partner"] = partner_info
+    if init_info is not None:
+        meta["init"] = init_info
     processes, lead = process_count(), is_lead()
     log = log if lead else _quiet
     agree({"run": meta, "chunk_updates": chunk_updates, "eval_games": eval_games, "shard": shard,
@@ -434,6 +442,8 @@ def train_population(
         evaluation = [(eval_fn, shapes.params, eval_keys)] if partner is None else []
         ahead = compile_run_ahead(chunk_plain, shapes, partner_params, evaluation)
     ts = init_v(init_keys)
+    if init_params is not None:  # a fine-tune: the learners start from these params (Adam's fresh state is zeros)
+        ts = _warm_start(ts, init_params, len(seeds))
     state_file = run_dir / "train_state.ckpt"
     metrics_file = run_dir / "metrics.ckpt"
     pop_dir = run_dir / "population"
@@ -487,6 +497,7 @@ def train_population(
                     "env_steps": (update + 1) * config.steps_per_update,
                     "eval_return_mean": float(returns[i].mean()), "eval_games": int(returns.shape[1]),
                     **({"partner": partner_info} if partner_info is not None else {}),
+                    **_biased_meta(host_ts, i),
                 })
                 written.append([seed, int(j), str(path)])
         save_checkpoint(metrics_file, metrics, {"updates_done": done})
@@ -554,6 +565,26 @@ def train_population(
                      network=network, evaluations=dict(zip(keys, kept["evals"])), eval_games=kept["games"],
                      wall_seconds=wall, updates_done=done, kind=kind, run_dir=run_dir,
                      partner=partner is not None, session_updates=done - done0)
+
+
+def _biased_meta(host_ts, i: int) -> dict:
+    """A biased (HSP) learner's event weights for its checkpoints' metadata (``{}`` for an ordinary run)."""
+    if not jax.tree.leaves(host_ts.event_weights):
+        return {}
+    w = np.asarray(host_ts.event_weights)[i]
+    return {"event_weights": {EVENT_TYPES[e]: float(w[e]) for e in np.nonzero(w)[0]}}
+
+
+def _warm_start(ts, init_params, seeds: int):
+    """``ts`` with its params replaced by ``init_params`` (stacked over ``seeds``), checked leaf by leaf."""
+    want = jax.tree.structure(ts.params)
+    if jax.tree.structure(init_params) != want:
+        raise RunError("init_params are not params of this config's network (another architecture)")
+    for a, b in zip(jax.tree.leaves(ts.params), jax.tree.leaves(init_params)):
+        if np.shape(a) != np.shape(b):
+            raise RunError(f"init_params have shape {np.shape(b)} where this config's network (over {seeds} seeds) "
+                           f"has {np.shape(a)}")
+    return ts.replace(params=jax.tree.map(lambda a, b: jnp.asarray(b, a.dtype), ts.params, init_params))
 
 
 def load_population(run_dir: str | Path, template=None) -> tuple[list, list[dict]]:

@@ -30,7 +30,7 @@ import jax
 
 from jaxcook.agents.loading import PolicyLoadError, checkpoint_paths, load_policies
 from jaxcook.agents.policy import BCPolicy, NetworkPolicy, RandomPolicy, ScriptedPolicy
-from jaxcook.archetypes.agent import AAAgent
+from jaxcook.archetypes.agent import DEFAULT_RULE, AAAgent
 from jaxcook.archetypes.coop import load_aa_agent
 from jaxcook.env.layouts import LayoutError, canonical_name
 from jaxcook.human.bc import load_bc
@@ -103,7 +103,7 @@ def _from_coop(path: Path, name: str, spec: str, aa_rule: str) -> Partner:
     return Partner(name, "aa", agent, params, canonical_name(layout), desc, spec)
 
 
-def load_partner(spec: str, name: str | None = None, aa_rule: str = "sample") -> Partner:
+def load_partner(spec: str, name: str | None = None, aa_rule: str = DEFAULT_RULE) -> Partner:
     """A :class:`Partner` from an operator's spec (see the module docstring); ``name`` defaults to a short
     name derived from the spec."""
     if not isinstance(spec, str) or not spec:
