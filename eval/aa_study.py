@@ -50,8 +50,9 @@ def main(argv=None):
     p.add_argument("--style-pool", nargs="*", default=[], help="seed 001's PPO against the style pool (run dirs)")
     p.add_argument("--no-diagnosis", action="store_true",
                    help="skip each cooperative model alone and the oracle (the diagnosis table)")
-    p.add_argument("--rules", default="sample,hysteresis,mix", help="AA agent variants (the first is the study's "
-                   "agent; default: %(default)s; also: ema)")
+    p.add_argument("--rules", default="mix,sample",
+                   help="AA agent variants, RULE or RULE:SHARPEN (the weights raised to SHARPEN): the default agent "
+                        "(mix, weights squared) and the paper's rule (sample) by default; also ema, hysteresis")
     p.add_argument("--games", type=positive_int, default=20,
                    help="games per (agent, partner, seat) (default: %(default)s)")
     p.add_argument("--seed", type=nonnegative_int, default=0)
@@ -59,9 +60,14 @@ def main(argv=None):
     a = p.parse_args(argv)
     t0 = time.time()
     agents = {}
-    for rule in a.rules.split(","):
-        agent, params = load_aa_agent(a.coop, rule=rule)
-        agents[f"AA ({rule})"] = (agent, jax.tree.map(lambda x: x[None], params))
+    for spec in a.rules.split(","):
+        rule, _, sharpen = spec.partition(":")
+        try:
+            options = {"sharpen": float(sharpen)} if sharpen else {}
+        except ValueError:
+            raise ValueError(f"--rules: {spec!r} is RULE or RULE:SHARPEN (e.g. mix:3)") from None
+        agent, params = load_aa_agent(a.coop, rule=rule, **options)
+        agents[f"AA ({spec})"] = (agent, jax.tree.map(lambda x: x[None], params))
     _, agents["PPO_SP"], meta = _net_entry(a.sp)
     if a.ppo_bc:
         _, agents["PPO_BC"], _ = _net_entry(a.ppo_bc)

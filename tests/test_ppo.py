@@ -532,25 +532,26 @@ def test_warm_start_trains_on_from_the_given_params_and_is_part_of_the_run(tmp_p
 
 
 def test_hsp_biased_reward_adds_each_players_weighted_own_events():
-    """Biased (HSP) learners: weights drawn per seed on the HSP events only, from {-s, 0, s}; the rollout's
+    """Biased (HSP) learners: one favoured (by seed) and one avoided HSP event (+-s, the rest 0); the rollout's
     rewards differ from the plain run's (same key, so the same games) by multiples of the scale only, and do
     differ; an unknown mode is refused."""
     from jaxcook.env.types import EVENT_TYPES
     from jaxcook.rl.ppo import HSP_EVENTS, hsp_weights, make_trainer
 
-    ws = np.stack([np.asarray(hsp_weights(jax.random.PRNGKey(s), 10.0)) for s in range(16)])
+    ws = np.stack([np.asarray(hsp_weights(jax.random.PRNGKey(s), 10.0, s)) for s in range(16)])
     idx = [EVENT_TYPES.index(e) for e in HSP_EVENTS]
-    assert set(np.unique(ws).tolist()) == {-10.0, 0.0, 10.0}
-    assert np.all(np.delete(ws, idx, axis=1) == 0) and len({w.tobytes() for w in ws}) >= 12  # 3^5 draws
+    assert np.all((ws == 10).sum(1) == 1) and np.all((ws == -10).sum(1) == 1)  # one favoured, one avoided
+    assert [int(np.argmax(w[idx])) for w in ws] == [s % len(HSP_EVENTS) for s in range(16)]  # in turn by seed
+    assert np.all(np.delete(ws, idx, axis=1) == 0) and len({w.tobytes() for w in ws}) >= 8  # of 20 pairs
     base = {**TINY_CFG, "total_env_steps": 8 * 100 * 2}
     biased = make_trainer(ppo_config(**base, biased_reward="hsp", biased_scale=5.0))
-    init = jax.jit(biased.init)
     potting = EVENT_TYPES.index("potting_onion")
-    key = next(k for k in (jax.random.PRNGKey(s) for s in range(20)) if init(k).event_weights[potting] != 0)
+    key = jax.random.PRNGKey(HSP_EVENTS.index("potting_onion"))  # the seed that favours potting
     rewards = {}
     for mode, t in (("hsp", biased), ("none", make_trainer(ppo_config(**base)))):
         _, (traj, _, _, _) = jax.jit(t.collect)(jax.jit(t.init)(key), None)  # random first policies pot now and then
         rewards[mode] = np.asarray(traj.reward)
+    assert float(jax.jit(biased.init)(key).event_weights[potting]) == 5.0
     diff = rewards["hsp"] - rewards["none"]
     assert np.any(diff != 0)
     np.testing.assert_allclose(diff / 5.0, np.round(diff / 5.0), atol=1e-4)

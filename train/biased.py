@@ -1,11 +1,11 @@
-"""Biased partners (HSP, Yu et al. 2023): PPO agents whose reward adds random weights over their own event
-counters (potting, fetching a needed dish, plating, serving, putting onions down while the pots are full; each
-weight drawn per seed from {-1, 0, +1} x --biased-scale), trained with a competent partner population that plays
-the rest of the game, so each learns a style of its own: only potting, only serving, never potting, ... One seed
-is one biased agent; its weights are in its checkpoint's metadata. An evaluation set of partners that no agent
-trained with (docs/aa_study.md).
+"""Biased partners (HSP, Yu et al. 2023): PPO agents whose reward adds weights over their own event
+counters (one of potting, fetching a needed dish, plating, serving, putting onions down while the pots are full
+favoured at +--biased-scale, seed s favouring the (s mod 5)-th, and another avoided at -scale), trained with a
+competent partner population that plays the rest of the game, so each learns a style of its own: only serving,
+plating and putting soups down, never potting, ... One seed is one biased agent; its weights are in its
+checkpoint's metadata. An evaluation set of partners that no agent trained with (docs/aa_study.md).
 
-    python train/biased.py --population runs/fcp_cramped_room/stage1 --seeds 8 --seed-offset 500
+    python train/biased.py --population runs/fcp_cramped_room/stage1       # seeds 500-504 -> runs/biased_cramped_room
 """
 
 import argparse
@@ -16,15 +16,17 @@ from jaxcook.rl.cli import add_ppo_args, config_from_args
 from jaxcook.rl.ppo import PartnerSpec
 from jaxcook.rl.runs import train_population
 
-# a biased agent learns its style against partners that already play well: 300k env steps, 20 envs (a multiple of
-# the 20-member population), the biased reward always on (docs/aa_study.md)
-BIASED_DEFAULTS = {"num_envs": 20, "total_env_steps": 300_000, "biased_reward": "hsp", "checkpoint_fractions": (1.0,)}
+# a biased agent learns its style against partners that already play well: 600k env steps (at 300k most still did
+# little of anything), 20 envs (a multiple of the 20-member population), the biased reward always on
+# (docs/aa_study.md)
+BIASED_DEFAULTS = {"num_envs": 20, "total_env_steps": 600_000, "biased_reward": "hsp", "checkpoint_fractions": (1.0,)}
 
 
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--population", required=True, help="run directory of the partner population (its population/)")
-    p.add_argument("--seeds", type=positive_int, default=8, help="biased agents (default: %(default)s)")
+    p.add_argument("--seeds", type=positive_int, default=5,
+                   help="biased agents; seeds in a row favour each of the 5 events in turn (default: %(default)s)")
     p.add_argument("--seed-offset", type=nonnegative_int, default=500, help="first seed (default: %(default)s)")
     p.add_argument("--run-dir", default=None, help="default: runs/biased_<layout>")
     add_ppo_args(p)

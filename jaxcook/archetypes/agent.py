@@ -31,9 +31,12 @@ from jaxcook.archetypes.playdata import FEATURE_MATRIX
 from jaxcook.solvers.simplex import SimplexProjector, project
 
 RULES = ("sample", "mix", "ema", "hysteresis")
-#: the rule the AA agent plays by unless told otherwise: ``"mix"`` scored highest with unseen and human-proxy
-#: partners of the rules measured, without the indecision of per-step model draws (docs/aa_study.md)
+#: the rule the AA agent plays by unless told otherwise: ``"mix"`` with the weights squared scored highest with
+#: unseen and human-proxy partners of the rules measured, without the paper's per-step model draws' indecision
+#: (docs/aa_study.md)
 DEFAULT_RULE = "mix"
+#: each rule's default sharpening of the weights (:attr:`AAAgent.sharpen`)
+RULE_SHARPEN = {"mix": 2.0}
 
 
 @struct.dataclass
@@ -69,10 +72,21 @@ class AAAgent:
     smoothing: float = 0.05  # "ema": weight of the newest alignment
     margin: float = 0.2  # "hysteresis": how much heavier another model must be to take over
     horizon: int = 400
+    # the alignment's weights raised to this power and renormalised before the rule uses them (> 1 leans on the
+    # heaviest archetype's model: weights 0.58 / 0.23 / 0.15 / 0.04 become 0.79 / 0.12 / 0.05 / 0.00 at 2); None:
+    # the rule's own (:data:`RULE_SHARPEN`: 2 for "mix", as measured in docs/aa_study.md; 1, the raw weights, else)
+    sharpen: float | None = None
 
     def __post_init__(self):
         if self.rule not in RULES:
             raise ValueError(f"unknown AA rule {self.rule!r}; choose from {RULES}")
+        if self.sharpen is not None and not self.sharpen > 0:
+            raise ValueError(f"sharpen must be > 0, got {self.sharpen}")
+
+    @property
+    def power(self) -> float:
+        """The sharpening in force (``sharpen``, or the rule's own)."""
+        return float(self.sharpen) if self.sharpen is not None else RULE_SHARPEN.get(self.rule, 1.0)
 
     def init_carry(self, batch: int) -> AACarry:
         k = self.num_models
@@ -86,6 +100,9 @@ class AAAgent:
         t = jnp.maximum(state.time.astype(jnp.float32), 1.0)[:, None]
         scaled = feats * (self.horizon / t)
         w = project(params.projector, scaled.astype(params.projector.archetypes.dtype)).astype(jnp.float32)
+        if self.power != 1.0:
+            w = w ** self.power
+            w = w / jnp.maximum(w.sum(-1, keepdims=True), 1e-30)
         return feats, w
 
     def act(self, params: AAParams, obs, state, seat, carry: AACarry, key, env_params):

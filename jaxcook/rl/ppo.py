@@ -77,10 +77,11 @@ class PPOConfig:
     horizon: int = 400
     cook_time: int = 20
     # biased agents (HSP, Yu et al. 2023): "hsp" adds to each player's reward a weighted count of its own events
-    # (:data:`HSP_EVENTS`), the weights drawn per seed from {-1, 0, +1} x ``biased_scale`` (a seed is one biased
-    # agent; its weights are in its checkpoints' metadata); "none": the game's reward only
+    # (:data:`HSP_EVENTS`: one favoured at +biased_scale, seed s favouring event s mod 5, one avoided at
+    # -biased_scale, drawn; a seed is one biased agent; its weights are in its checkpoints' metadata); "none": the
+    # game's reward only
     biased_reward: str = "none"
-    biased_scale: float = 5.0
+    biased_scale: float = 10.0
 
     @property
     def steps_per_update(self) -> int:
@@ -141,6 +142,7 @@ class PPOConfig:
 
 
 PARTNER_SCHEDULES = ("episode", "block", "cycle")
+SHUFFLES = ("samples", "steps")
 BIASED_REWARDS = ("none", "hsp")
 #: the events a biased (HSP) agent's reward weighs: potting, fetching a needed dish, plating, serving, and putting
 #: an onion down while the pots are full. Each is limited by the game (an onion a pot can take, a soup to plate, a
@@ -149,13 +151,16 @@ BIASED_REWARDS = ("none", "hsp")
 HSP_EVENTS = ("potting_onion", "useful_dish_pickup", "soup_pickup", "soup_delivery", "useful_onion_drop")
 
 
-def hsp_weights(key: jax.Array, scale: float) -> jax.Array:
-    """float32 [NUM_EVENTS]: one biased agent's event weights, each of :data:`HSP_EVENTS` drawn uniformly from
-    {-scale, 0, +scale}, the other events 0."""
+def hsp_weights(key: jax.Array, scale: float, favoured: jax.Array) -> jax.Array:
+    """float32 [NUM_EVENTS]: one biased agent's event weights: :data:`HSP_EVENTS` ``[favoured]`` at +scale and
+    another of them, drawn with ``key``, at -scale; every other event 0. One favoured and one avoided event per
+    agent spreads a handful of agents over styles (only serving, never potting, ...), where independent draws per
+    event mostly land on agents that avoid potting and so do little at all."""
     idx = jnp.asarray([EVENT_TYPES.index(e) for e in HSP_EVENTS])
-    draw = (jax.random.randint(key, (len(HSP_EVENTS),), -1, 2) * scale).astype(jnp.float32)
-    return jnp.zeros((NUM_EVENTS,), jnp.float32).at[idx].set(draw)
-SHUFFLES = ("samples", "steps")
+    n = len(HSP_EVENTS)
+    favoured = jnp.asarray(favoured, jnp.int32) % n
+    avoided = (favoured + 1 + jax.random.randint(key, (), 0, n - 1)) % n
+    return jnp.zeros((NUM_EVENTS,), jnp.float32).at[idx[favoured]].set(scale).at[idx[avoided]].set(-scale)
 
 
 def scheduled_partner(update, num_updates: int, size: int, rounds: int) -> jax.Array:
@@ -361,6 +366,7 @@ def make_trainer(config: PPOConfig, partner: PartnerSpec | None = None) -> Train
         return network.apply(params, obs)
 
     def init(key):
+        seed_key = key
         k_net, k_env, key = jax.random.split(key, 3)
         obs, env_state = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(k_env, n), env_params)
         params = network.init(k_net, obs[0, 0][None])
@@ -373,7 +379,9 @@ def make_trainer(config: PPOConfig, partner: PartnerSpec | None = None) -> Train
             seat = slot_seats(seat, perm)
             pcarry = policy.init_carry(n)
         self_partner = jnp.full((n,), mix and partner is not None)
-        weights = hsp_weights(jax.random.fold_in(key, 7), config.biased_scale) if biased else ()
+        # the favoured event by seed (seed_keys' threefry key of seed s ends in s: seeds in a row favour each event in
+        # turn), the avoided one drawn
+        weights = hsp_weights(jax.random.fold_in(key, 7), config.biased_scale, seed_key[-1]) if biased else ()
         return TrainState(params=params, opt_state=tx.init(params), env_state=env_state, obs=obs, key=key,
                           update=jnp.int32(0), seat=seat, partner_perm=perm, partner_carry=pcarry,
                           self_partner=self_partner, last_return=jnp.zeros((n,), jnp.float32),
