@@ -15,6 +15,7 @@ from pathlib import Path
 from jaxcook.env.layouts import CLASSIC_LAYOUTS, canonical_name
 from jaxcook.evaluation.human_proxy import bc_seed_spread, bc_seed_table
 from jaxcook.io.cli import nonnegative_int, positive_int, run_script
+from jaxcook.io.provenance import provenance
 
 
 def main(argv=None):
@@ -31,7 +32,8 @@ def main(argv=None):
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "bc_seeds.txt").write_text(table + "\n")
-    (out / "bc_seeds.json").write_text(json.dumps(spread, indent=1))
+    (out / "bc_seeds.json").write_text(json.dumps({**spread, "provenance": provenance(bc_roots=a.bc_roots)},
+                                                  indent=1))
     print(table)
     print(f"wrote {out}/bc_seeds.txt and .json in {time.time() - t0:.0f}s")
 

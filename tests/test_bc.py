@@ -216,7 +216,12 @@ def test_human_proxy_evaluation_and_report(ppo_bc_run, bc_root, tmp_path):
     assert "PPO_BC+H_proxy idx1" in text and "156.4" in text  # ours beside the published number
     assert set(headline_checks({"cramped_room": res})["cramped_room"]) == {
         "ppo_bc_beats_ppo_sp_with_h_proxy", "sp_sp_above_both", "bc_h_proxy_within_25pct"}
-    assert json.loads(files["json"].read_text())["results"]["cramped_room"]["results"]["SP+SP"]
+    saved = json.loads(files["json"].read_text())
+    assert saved["results"]["cramped_room"]["results"]["SP+SP"]
+    # what made it: the runs' configs as trained, and the code's commit
+    run = saved["provenance"]["runs"]["cramped_room/PPO_BC"]
+    assert run["dir"] == str(out) and run["config"]["self_play_mix"] == [0, 800]
+    assert set(saved["provenance"]) >= {"commit", "dirty", "jaxcook", "time"}
     assert files["png"].stat().st_size > 10_000
 
 
@@ -254,8 +259,21 @@ def test_styles_study_comparison_and_report(ppo_bc_run, bc_root, tmp_path):
     assert "H_proxy" in format_table(res, ["H_proxy"])
     files = save_report(res, ["H_proxy"], {"a": out}, tmp_path, "cramped_room")
     assert files["curves"].stat().st_size > 5_000 and files["scores"].exists()
+    prov = json.loads(files["json"].read_text())["provenance"]
+    assert prov["runs"]["a"]["config"]["num_envs"] == 8 and prov["partners"] == ["H_proxy"]
     with pytest.raises(Exception, match="not cramped_room|trained on"):
         partner_scores(out, h, "counter_circuit", games=2)
+
+
+def test_pool_num_envs_splits_the_envs_into_equal_partner_groups():
+    from jaxcook.rl.ppo_bc import pool_num_envs
+
+    assert [pool_num_envs(k) for k in (1, 2, 3, 4, 5, 6, 7, 8, 16, 32)] == [16, 16, 15, 16, 15, 18, 14, 16, 16, 32]
+    assert pool_num_envs(3, 18) == 18 and pool_num_envs(4, 6) == 8  # a tie goes up
+    for k in range(1, 40):
+        assert pool_num_envs(k) % k == 0 and pool_num_envs(k) >= k
+    with pytest.raises(ValueError, match="pool size"):
+        pool_num_envs(0)
 
 
 def test_published_numbers_match_the_reference_file():

@@ -27,6 +27,7 @@ from jaxcook.env import make_params
 from jaxcook.evaluation.crossplay import EvalError
 from jaxcook.evaluation.published import LAYOUT_ORDER, PUBLISHED_2019
 from jaxcook.human.bc import bc_model_dir, load_bc
+from jaxcook.io.provenance import provenance, run_records
 
 PPO_ROWS = ("SP+SP", "PPO_SP+H_proxy idx0", "PPO_SP+H_proxy idx1", "PPO_BC+H_proxy idx0", "PPO_BC+H_proxy idx1")
 BC_ROWS = ("BC+H_proxy idx0", "BC+H_proxy idx1", "BC_train+BC_train", "H_proxy+H_proxy")
@@ -134,7 +135,8 @@ def evaluate_layout(layout: str, sp_run: str | Path, ppo_bc_run: str | Path, bc_
             seeds["SP+SP"] = sp.mean(axis=(1, 2)).tolist()
     out.update(bc_pairings(layout, bc_root, games, seed, stuck_time, pair=pair))
     return {"results": out, "seeds": seeds, "num_seeds": {"PPO_SP": len(seeds["SP+SP"]),
-                                                          "PPO_BC": len(seeds["PPO_BC+H_proxy"])}}
+                                                          "PPO_BC": len(seeds["PPO_BC+H_proxy"])},
+            "runs": {"PPO_SP": str(sp_run), "PPO_BC": str(ppo_bc_run)}, "bc_root": str(bc_root)}
 
 
 def compare_table(results: dict[str, dict]) -> str:
@@ -215,7 +217,9 @@ def save_report(results: dict[str, dict], out_dir: str | Path) -> dict[str, Path
     table = compare_table(results)
     lines = [table, "", "headline checks:"] + [f"  {lay}: {c}" for lay, c in checks.items()]
     (out_dir / "human_proxy.txt").write_text("\n".join(lines) + "\n")
-    (out_dir / "human_proxy.json").write_text(json.dumps({"results": results, "checks": checks}, indent=1))
+    runs = {f"{lay}/{name}": d for lay, r in results.items() for name, d in r.get("runs", {}).items()}
+    (out_dir / "human_proxy.json").write_text(json.dumps(
+        {"results": results, "checks": checks, "provenance": provenance(runs=run_records(runs))}, indent=1))
     files = {"table": out_dir / "human_proxy.txt", "json": out_dir / "human_proxy.json"}
     try:
         plot_bars(results, out_dir / "human_proxy.png")

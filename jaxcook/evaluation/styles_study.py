@@ -23,6 +23,7 @@ from jaxcook.env import make_params
 from jaxcook.evaluation.crossplay import EvalError
 from jaxcook.human.bc import load_bc
 from jaxcook.io.checkpoints import load_checkpoint
+from jaxcook.io.provenance import provenance, run_records
 
 
 def training_curve(run_dir: str | Path) -> tuple[np.ndarray, np.ndarray]:
@@ -149,9 +150,11 @@ def save_report(results: dict, partners, runs: dict, out_dir: str | Path, layout
     out_dir.mkdir(parents=True, exist_ok=True)
     table = format_table(results, partners)
     (out_dir / "styles_study.txt").write_text(table + "\n")
+    named = {k: str(v) for k, v in partners.items()} if isinstance(partners, dict) else list(partners)
+    prov = provenance(runs=run_records(runs), partners=named)
     (out_dir / "styles_study.json").write_text(json.dumps({"layout": layout,
                                                           "runs": {k: str(v) for k, v in runs.items()},
-                                                          "results": results}, indent=1))
+                                                          "results": results, "provenance": prov}, indent=1))
     files = {"table": out_dir / "styles_study.txt", "json": out_dir / "styles_study.json"}
     try:
         plot_curves(runs, out_dir / "learning_curves.png",

@@ -39,6 +39,19 @@ def bc_partners(paths: Sequence[str | Path], layout: str, stuck_time: int = 3) -
     return PartnerSpec(policy=policy, size=len(paths)), params, info
 
 
+def pool_num_envs(size: int, num_envs: int = PPOConfig.num_envs) -> int:
+    """The env count nearest ``num_envs`` (ties upwards, at least ``size``) that splits into ``size`` equal
+    groups, as the per-episode schedule needs (each group plays its own partner): ``num_envs`` itself when
+    ``size`` divides it (16 envs: 15 for 3 partners, 18 for 6, 32 for 32)."""
+    if size < 1 or num_envs < 1:
+        raise ValueError(f"pool size and num_envs must be >= 1, got {size} and {num_envs}")
+    if num_envs % size == 0:
+        return num_envs
+    lo = num_envs // size * size
+    hi = lo + size
+    return lo if lo and num_envs - lo < hi - num_envs else hi
+
+
 def run_ppo_bc(config: PPOConfig, seeds: Sequence[int], run_dir: str | Path, bc_paths: Sequence[str | Path], *,
                stuck_time: int = 3, chunk_updates: int = 25, log=print) -> RunResult:
     partner, params, info = bc_partners(bc_paths, config.layout, stuck_time)
