@@ -428,3 +428,29 @@ def test_cli_warm_up_default_spans_the_run_and_can_be_turned_off():
     plain = argparse.ArgumentParser()
     add_ppo_args(plain)
     assert config_from_args(plain.parse_args([])).self_play_mix == (0, 0)
+
+
+def test_layout_budgets_fill_only_the_budget_a_command_leaves_out():
+    import argparse
+
+    from jaxcook.rl.budgets import LAYOUT_BUDGETS, layout_budget
+    from jaxcook.rl.cli import add_ppo_args, config_from_args
+    from jaxcook.rl.ppo import PPOConfig
+
+    long = LAYOUT_BUDGETS["forced_coordination"]
+    assert long["total_env_steps"] > PPOConfig.total_env_steps  # the table only holds longer budgets
+    p = argparse.ArgumentParser()
+    add_ppo_args(p, warm_up=True, layout_budgets=True)
+    for name in ("forced_coordination", "random0"):  # either naming scheme
+        cfg = config_from_args(p.parse_args(["--layout", name]))
+        assert (cfg.total_env_steps, cfg.shaping_horizon) == (long["total_env_steps"], long["shaping_horizon"])
+        assert cfg.self_play_mix == (0, long["total_env_steps"])  # the warm-up spans the layout's run
+    cramped = config_from_args(p.parse_args(["--layout", "cramped_room"]))
+    assert (cramped.total_env_steps, cramped.shaping_horizon) == (PPOConfig.total_env_steps, PPOConfig.shaping_horizon)
+    given = config_from_args(p.parse_args(["--layout", "forced_coordination", "--total-env-steps", "800000"]))
+    assert (given.total_env_steps, given.shaping_horizon) == (800_000, long["shaping_horizon"])
+    assert layout_budget("XXPXX\nO  2O\nX1  X\nXDXSX") == layout_budget("cramped_room")  # grid text: defaults
+    plain = argparse.ArgumentParser()  # scripts without layout budgets keep the trainer's defaults
+    add_ppo_args(plain)
+    assert config_from_args(plain.parse_args(["--layout", "forced_coordination"])).total_env_steps == \
+        PPOConfig.total_env_steps

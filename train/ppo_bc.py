@@ -27,7 +27,7 @@ def main(argv=None):
     p.add_argument("--bc-root", default="runs/bc", help="where train/bc.py put the models (default: %(default)s)")
     p.add_argument("--stuck-time", type=nonnegative_int, default=3,
                    help="the BC agent's unstuck rule, 0 = off (default: 3)")
-    add_ppo_args(p, warm_up=True)
+    add_ppo_args(p, warm_up=True, layout_budgets=True)
     args = p.parse_args(argv)
     config = config_from_args(args)
     bc = args.bc or [str(bc_model_dir(args.bc_root, config.layout, "train") / "model.ckpt")]

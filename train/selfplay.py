@@ -26,7 +26,7 @@ def main(argv=None):
     p.add_argument("--run-dir", default=None, help="run directory (default: runs/selfplay_<layout>)")
     p.add_argument("--eval-games", type=positive_int, default=32,
                    help="self-play games per kept checkpoint for its evaluation (default: %(default)s)")
-    add_ppo_args(p)
+    add_ppo_args(p, layout_budgets=True)
     add_run_args(p)
     args = p.parse_args(argv)
     config = config_from_args(args)

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from jaxcook.io.cli import positive_int
+from jaxcook.rl.budgets import BUDGET_FIELDS, LAYOUT_BUDGETS, layout_budget
 from jaxcook.rl.distributed import add_distributed_args, is_lead
 from jaxcook.rl.ppo import PPOConfig, ppo_config
 from jaxcook.rl.runs import duration
@@ -59,14 +60,22 @@ def set_flags(pairs) -> dict:
         raise ValueError(f"--set takes {e}") from None
 
 
-def add_ppo_args(p: argparse.ArgumentParser, warm_up: bool = False) -> None:
+def add_ppo_args(p: argparse.ArgumentParser, warm_up: bool = False, layout_budgets: bool = False) -> None:
     """One ``--flag`` per PPOConfig field, defaults from PPOConfig, plus ``--chunk-updates``.
 
     ``warm_up`` (scripts that train against partners): ``--self-play-mix`` defaults to the whole run, so the
-    learner starts in self-play and meets its partners more and more (resolved by :func:`config_from_args`)."""
+    learner starts in self-play and meets its partners more and more (resolved by :func:`config_from_args`).
+    ``layout_budgets``: ``--total-env-steps`` and ``--shaping-horizon``, when not given, come from the layout's
+    budget (:func:`jaxcook.rl.budgets.layout_budget`; the trainer's defaults on most layouts)."""
     for f in dataclasses.fields(PPOConfig):
         flag = "--" + f.name.replace("_", "-")
         default = f.default
+        if layout_budgets and f.name in BUDGET_FIELDS:
+            longer = ", ".join(f"{lay} {b[f.name]:,}" for lay, b in LAYOUT_BUDGETS.items() if f.name in b)
+            p.add_argument(flag, type=int, default=None,
+                           help=f"(default: the layout's budget: {default:,}" + (f"; {longer}" if longer else "")
+                           + ", jaxcook.rl.budgets)")
+            continue
         if warm_up and f.name == "self_play_mix":
             p.add_argument(flag, type=steps_pair, default=None,
                            help="START,END env steps over which the chance that an episode's partner is the learner "
@@ -84,6 +93,10 @@ def add_ppo_args(p: argparse.ArgumentParser, warm_up: bool = False) -> None:
 def config_from_args(args: argparse.Namespace, **overrides) -> PPOConfig:
     values = {f.name: getattr(args, f.name) for f in dataclasses.fields(PPOConfig)}
     values.update(overrides)
+    missing = [f for f in BUDGET_FIELDS if values.get(f) is None]  # add_ppo_args(layout_budgets=True), not given
+    if missing:
+        budget = layout_budget(values.get("layout", PPOConfig.layout))
+        values.update({f: budget[f] for f in missing})
     if values.get("self_play_mix") is None:  # add_ppo_args(warm_up=True): self-play warm-up over the whole run
         values["self_play_mix"] = (0, int(values.get("total_env_steps", PPOConfig.total_env_steps)))
     return ppo_config(**values)
