@@ -557,3 +557,29 @@ def test_hsp_biased_reward_adds_each_players_weighted_own_events():
     np.testing.assert_allclose(diff / 5.0, np.round(diff / 5.0), atol=1e-4)
     with pytest.raises(ValueError, match="unknown biased_reward"):
         ppo_config(biased_reward="greedy")
+
+
+def test_layout_budgets_fill_only_the_budget_a_command_leaves_out():
+    import argparse
+
+    from jaxcook.rl.budgets import LAYOUT_BUDGETS, layout_budget
+    from jaxcook.rl.cli import add_ppo_args, config_from_args
+    from jaxcook.rl.ppo import PPOConfig
+
+    long = LAYOUT_BUDGETS["forced_coordination"]
+    assert long["total_env_steps"] > PPOConfig.total_env_steps  # the table only holds longer budgets
+    p = argparse.ArgumentParser()
+    add_ppo_args(p, warm_up=True, layout_budgets=True)
+    for name in ("forced_coordination", "random0"):  # either naming scheme
+        cfg = config_from_args(p.parse_args(["--layout", name]))
+        assert (cfg.total_env_steps, cfg.shaping_horizon) == (long["total_env_steps"], long["shaping_horizon"])
+        assert cfg.self_play_mix == (0, long["total_env_steps"])  # the warm-up spans the layout's run
+    cramped = config_from_args(p.parse_args(["--layout", "cramped_room"]))
+    assert (cramped.total_env_steps, cramped.shaping_horizon) == (PPOConfig.total_env_steps, PPOConfig.shaping_horizon)
+    given = config_from_args(p.parse_args(["--layout", "forced_coordination", "--total-env-steps", "800000"]))
+    assert (given.total_env_steps, given.shaping_horizon) == (800_000, long["shaping_horizon"])
+    assert layout_budget("XXPXX\nO  2O\nX1  X\nXDXSX") == layout_budget("cramped_room")  # grid text: defaults
+    plain = argparse.ArgumentParser()  # scripts without layout budgets keep the trainer's defaults
+    add_ppo_args(plain)
+    assert config_from_args(plain.parse_args(["--layout", "forced_coordination"])).total_env_steps == \
+        PPOConfig.total_env_steps
