@@ -30,6 +30,7 @@ from jaxcook.evaluation.aa_study import (
 )
 from jaxcook.human.bc import load_bc
 from jaxcook.io.cli import nonnegative_int, positive_int, run_script
+from jaxcook.io.provenance import provenance, run_records
 
 
 def _net_entry(run_dirs, final_only=True):
@@ -111,6 +112,12 @@ def main(argv=None):
         aa_names = [n for n in agents if n.startswith("AA (")]
         res["diagnosis"] = diagnose(res, weights, models, aa_names)
         res["partner_weights"] = {g: w.tolist() for g, w in weights.items()}
+    runs = {**{f"coop_{m.get('name', i)}": m["run_dir"] for i, m in enumerate(coop["models"]) if "run_dir" in m},
+            **{f"sp{i}": d for i, d in enumerate(a.sp)},
+            **{f"ppo_bc{i}": d for i, d in enumerate(a.ppo_bc)}, **{f"fcp{i}": d for i, d in enumerate(a.fcp)},
+            **{f"heldout{i}": d for i, d in enumerate(a.heldout)}, **{f"biased{i}": d for i, d in enumerate(a.biased)},
+            **{f"style_pool{i}": d for i, d in enumerate(a.style_pool)}}
+    res["provenance"] = provenance(runs=run_records(runs), coop=coop.get("recipe"))
     files = save_study(res, a.out)
     print(format_table(res))
     if models:

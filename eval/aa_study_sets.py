@@ -14,6 +14,7 @@ from pathlib import Path
 
 from jaxcook.evaluation.aa_study import compare_sets, format_sets
 from jaxcook.io.cli import fraction, run_script
+from jaxcook.io.provenance import provenance
 
 # (title, partner groups pooled, the agents each is compared with): unseen self-play partners drawn from each held-out
 # set; the human proxy and the biased partners are the same partners in every set (their cells pooled over the
@@ -49,6 +50,7 @@ def main(argv=None):
             texts.append(f"== {title}, vs {baseline}\n" + format_sets(cmp))
     if not out:
         raise ValueError("the results share no partner group and baseline to compare (see eval/aa_study.py)")
+    out["provenance"] = provenance(inputs={n: r.get("provenance") for n, r in results.items()})
     text = "\n\n".join(texts)
     outdir = Path(a.out)
     outdir.mkdir(parents=True, exist_ok=True)
