@@ -252,3 +252,50 @@ def test_partner_pools_place_members_in_their_seats_and_bc_in_its_share():
     spec, params, desc = _pool(net, "featurized96", pop, bc, probs, 0.25, 8)
     assert isinstance(spec.policy, PoolPolicy) and desc["bc"] == 2 and spec.seats[-2:] == (-1, -1)
     assert np.bincount(np.asarray(params.which)).tolist() == [6, 2]  # 6 population slots, 2 BC slots
+
+
+def test_sharpening_squares_the_weights_for_mix_by_default_and_leaves_the_papers_rule_raw():
+    from jaxcook.archetypes.agent import RULE_SHARPEN
+
+    env = Overcooked(obs="featurized96")
+    env_params = make_params("cramped_room")
+    _, state = env.reset(jax.random.PRNGKey(0), env_params)
+    counts = np.zeros((2, 25), np.int32)
+    counts[1, 9] = 6  # the partner (seat 1) potted 6 onions, placed 2 and served 1 by step 100
+    counts[1, 7], counts[1, 15] = 2, 1
+    state = state.replace(event_counts=jnp.asarray(counts), time=jnp.int32(100))
+    batch = jax.tree.map(lambda x: x[None], state)
+    seat = jnp.zeros((1,), jnp.int32)
+    raw = {}
+    for rule, sharpen in (("sample", None), ("mix", None), ("mix", 1.0), ("mix", 3.0)):
+        agent, params = make_aa_agent(_OneActionNet(), "featurized96", _models(), ARCHETYPES, rule=rule,
+                                      sharpen=sharpen)
+        raw[rule, sharpen] = np.asarray(agent.alignment(params, batch, seat)[1][0], np.float64)
+    w = raw["sample", None]
+    assert w.max() < 0.95 and (w > 0.01).sum() >= 2  # a mixed partner
+    np.testing.assert_allclose(raw["mix", 1.0], w, atol=1e-6)
+    assert RULE_SHARPEN["mix"] == 2.0
+    np.testing.assert_allclose(raw["mix", None], w ** 2 / (w ** 2).sum(), atol=1e-5)
+    np.testing.assert_allclose(raw["mix", 3.0], w ** 3 / (w ** 3).sum(), atol=1e-5)
+    with pytest.raises(ValueError, match="sharpen must be > 0"):
+        AAAgent(network=_OneActionNet(), obs="featurized96", num_models=3, sharpen=0.0)
+
+
+def test_diagnosis_scores_each_model_the_oracle_and_the_rules_choice():
+    from jaxcook.evaluation.aa_study import diagnose, format_diagnosis
+
+    models = ["model: a", "model: b"]
+    # two partners x two seats; model a is better with partner 0, b with partner 1
+    res = {"groups": ["g"], "cells": {"model: a": {"g": [10, 12, 4, 6]}, "model: b": {"g": [6, 8, 20, 22]},
+                                      "AA (mix)": {"g": [11, 11, 19, 19]}},
+           "table": {"AA (mix)": {"g": {"usage": [[0.9, 0.1], [0.3, 0.7]]}}}}
+    weights = {"g": np.array([[0.8, 0.2], [0.4, 0.6]]), "absent": np.ones((1, 2))}
+    d = diagnose(res, weights, models, ["AA (mix)"])
+    assert set(d) == {"g"}
+    row = d["g"]
+    assert row["alone"] == {"model: a": 8.0, "model: b": 14.0} and row["best_alone"] == "model: b"
+    assert row["oracle"] == pytest.approx((10 + 12 + 20 + 22) / 4) and row["oracle_models"] == [1, 1]
+    assert row["aa"]["AA (mix)"]["score"] == 15.0
+    assert row["aa"]["AA (mix)"]["with_oracle_model"] == pytest.approx((0.9 + 0.7) / 2)
+    text = format_diagnosis(d, models)
+    assert "| g | 8.0 | **14.0** | 16.0 (1, 1) | (mix) 15.0 (80%) |" in text

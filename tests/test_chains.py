@@ -34,11 +34,12 @@ TINY = {  # appended to every command of that script
     "train/selfplay.py": [*PPO, "--seeds", "2", "--eval-games", "4"],
     "train/ppo_bc.py": [*PPO, "--seeds", "2"],
     "train/coop.py": PPO,
+    "train/biased.py": [*PPO, "--num-envs", "8", "--seeds", "2"],  # envs: a multiple of the 8-member population
     "train/ppo_styles.py": [*PPO, "--seeds", "1"],
     "train/bc.py": ["--epochs", "1", "--eval-games", "1"],
     "train/bc_styles.py": ["--epochs", "1", "--no-loo"],
     "eval/crossplay.py": ["--games", "1"],
-    "eval/aa_study.py": ["--games", "1", "--rules", "sample"],
+    "eval/aa_study.py": ["--games", "1", "--rules", "mix"],
     "eval/styles_study.py": ["--games", "1"],
     "cluster/playdata.py": ["--games", "2"],
     "cluster/archetypes.py": ["--k-max", "3", "--restarts", "1"],
@@ -112,10 +113,15 @@ def run_chain(page: str, workdir: Path, monkeypatch, human_cache) -> list[str]:
 def test_aa_study_chain(workdir, monkeypatch, human_cache):
     run_chain("aa_study.md", workdir, monkeypatch, human_cache)
     arch = json.loads((workdir / "results/archetypes/cramped_room/archetypes.json").read_text())
-    coop = json.loads((workdir / "runs/coop_cramped_spmix/coop.json").read_text())
-    assert len(coop["models"]) == arch["k"] == 3
-    study = list((workdir / "results/aa_study_v3").glob("*.json"))
-    assert study, "eval/aa_study.py wrote no results"
+    coop = json.loads((workdir / "runs/coop_cramped_room/coop.json").read_text())
+    assert arch["k"] == 3 and [m["name"] for m in coop["models"]] == ["archetype0", "archetype1", "archetype2", "human"]
+    assert len(coop["archetypes"]) == 4 and coop["human_archetype"] == 3  # the human model has its archetype
+    for name in ("aa_study_heldout300", "aa_study_heldout400"):
+        study = json.loads((workdir / "results" / name / "aa_study.json").read_text())
+        assert {"held-out seeds", "near archetypes", "H_proxy", "biased (HSP)"} <= set(study["groups"])
+        assert set(study["diagnosis"]) == set(study["groups"])  # each model alone and the oracle, per group
+    sets = json.loads((workdir / "results/aa_study_sets/sets.json").read_text())
+    assert "unseen self-play partners vs FCP" in sets and "the human proxy vs PPO_BC" in sets
 
 
 @pytest.mark.slow

@@ -35,6 +35,15 @@ def test_bad_arguments_name_themselves(capsys, tmp_path):
         "eval/crossplay.py", ["--agents", str(tmp_path), "--partners", str(tmp_path)], capsys)
     assert "pyproject.toml: not a coop.json from train/coop.py (not JSON" in fails("eval/aa_study.py", [
         "--coop", str(REPO / "pyproject.toml"), "--sp", str(tmp_path), "--heldout", str(tmp_path)], capsys)
+    assert "--biased-reward none trains ordinary agents" in fails(
+        "train/biased.py", ["--population", str(tmp_path), "--biased-reward", "none"], capsys)
+    assert "no checkpoints in population/" in fails("train/biased.py", ["--population", str(tmp_path)], capsys)
+    assert "--rules: 'mix:x' is RULE or RULE:SHARPEN" in fails("eval/aa_study.py", [
+        "--coop", str(REPO / "pyproject.toml"), "--sp", str(tmp_path), "--heldout", str(tmp_path), "--rules", "mix:x"],
+        capsys)
+    assert "human_share is a share in [0, 1], got 1.5" in fails("train/coop.py", [
+        "--population", str(tmp_path), "--archetypes", str(tmp_path / "a.json"), "--playdata", str(tmp_path / "p"),
+        "--human-share", "1.5"], capsys)
     missing = fails("cluster/archetypes.py", ["--data", str(tmp_path / "none")], capsys)
     assert "none.npz" in missing
     assert not any(tmp_path.glob("fcp/**/*.ckpt")) and not (tmp_path / "sp" / "train_state.ckpt").exists()
