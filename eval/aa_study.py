@@ -62,11 +62,16 @@ def main(argv=None):
     t0 = time.time()
     agents = {}
     for spec in a.rules.split(","):
-        rule, _, sharpen = spec.partition(":")
+        rule, *opts = spec.split(":")
         try:
-            options = {"sharpen": float(sharpen)} if sharpen else {}
+            options = {"sharpen": float(opts[0])} if opts and opts[0] else {}
+            if len(opts) > 1:
+                options["trust"] = int(opts[1])
+            if len(opts) > 2 or not rule:
+                raise ValueError
         except ValueError:
-            raise ValueError(f"--rules: {spec!r} is RULE or RULE:SHARPEN (e.g. mix:3)") from None
+            raise ValueError(f"--rules: {spec!r} is RULE, RULE:SHARPEN or RULE:SHARPEN:TRUST (e.g. mix:3, mix:2:100)"
+                             ) from None
         agent, params = load_aa_agent(a.coop, rule=rule, **options)
         agents[f"AA ({spec})"] = (agent, jax.tree.map(lambda x: x[None], params))
     _, agents["PPO_SP"], meta = _net_entry(a.sp)

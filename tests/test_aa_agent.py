@@ -267,16 +267,21 @@ def test_sharpening_squares_the_weights_for_mix_by_default_and_leaves_the_papers
     batch = jax.tree.map(lambda x: x[None], state)
     seat = jnp.zeros((1,), jnp.int32)
     raw = {}
-    for rule, sharpen in (("sample", None), ("mix", None), ("mix", 1.0), ("mix", 3.0)):
+    for rule, sharpen, trust in (("sample", None, 0), ("mix", None, 0), ("mix", 1.0, 0), ("mix", 3.0, 0),
+                                 ("mix", 1.0, 300)):
         agent, params = make_aa_agent(_OneActionNet(), "featurized96", _models(), ARCHETYPES, rule=rule,
-                                      sharpen=sharpen)
-        raw[rule, sharpen] = np.asarray(agent.alignment(params, batch, seat)[1][0], np.float64)
+                                      sharpen=sharpen, trust=trust)
+        raw[rule, sharpen if not trust else trust] = np.asarray(agent.alignment(params, batch, seat)[1][0], np.float64)
     w = raw["sample", None]
     assert w.max() < 0.95 and (w > 0.01).sum() >= 2  # a mixed partner
     np.testing.assert_allclose(raw["mix", 1.0], w, atol=1e-6)
     assert RULE_SHARPEN["mix"] == 2.0
     np.testing.assert_allclose(raw["mix", None], w ** 2 / (w ** 2).sum(), atol=1e-5)
     np.testing.assert_allclose(raw["mix", 3.0], w ** 3 / (w ** 3).sum(), atol=1e-5)
+    # leaning on the generalist (the last model) while the weights are young: at step 100 with trust 300, 1/4 theirs
+    np.testing.assert_allclose(raw["mix", 300], 0.25 * w + 0.75 * np.eye(3)[2], atol=1e-5)
+    with pytest.raises(ValueError, match="generalist one of the 3 models"):
+        AAAgent(network=_OneActionNet(), obs="featurized96", num_models=3, generalist=3)
     with pytest.raises(ValueError, match="sharpen must be > 0"):
         AAAgent(network=_OneActionNet(), obs="featurized96", num_models=3, sharpen=0.0)
 

@@ -38,7 +38,7 @@ def test_bad_arguments_name_themselves(capsys, tmp_path):
     assert "--biased-reward none trains ordinary agents" in fails(
         "train/biased.py", ["--population", str(tmp_path), "--biased-reward", "none"], capsys)
     assert "no checkpoints in population/" in fails("train/biased.py", ["--population", str(tmp_path)], capsys)
-    assert "--rules: 'mix:x' is RULE or RULE:SHARPEN" in fails("eval/aa_study.py", [
+    assert "--rules: 'mix:x' is RULE, RULE:SHARPEN" in fails("eval/aa_study.py", [
         "--coop", str(REPO / "pyproject.toml"), "--sp", str(tmp_path), "--heldout", str(tmp_path), "--rules", "mix:x"],
         capsys)
     assert "human_share is a share in [0, 1], got 1.5" in fails("train/coop.py", [

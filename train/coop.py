@@ -7,7 +7,8 @@ proportion to their weight on it (``--sharpen``), a uniform share of the whole p
 (``--generalist-share``), and a share of the BC model of the human train split (``--human-share``; BC_train, the
 PPO_BC partner). The human model meets BC_train at ``--human-model-share`` and the population otherwise; its
 archetype is BC_train's own features in games with the generalist. The defaults are the study's: measured in
-docs/aa_study.md (1M env steps per model, lr 3e-4, no shaped reward, 40 envs = 40 partner slots).
+docs/aa_study.md (1M env steps per model, lr 1e-4 and 3e-4 for the human model, no shaped reward, 40 envs = 40
+partner slots).
 
     python train/coop.py --population runs/fcp_cramped_room/stage1 \\
         --archetypes results/archetypes/cramped_room/archetypes.json --playdata results/playdata/cramped_room
@@ -20,8 +21,9 @@ from jaxcook.io.cli import nonnegative_int, run_script
 from jaxcook.rl.cli import add_ppo_args, config_from_args
 
 # the cooperative models' training, where it differs from the trainer's defaults (a fine-tune of a competent
-# agent: a lower learning rate, the sparse reward only, one env per partner slot; docs/aa_study.md)
-COOP_DEFAULTS = {"num_envs": 40, "total_env_steps": 1_000_000, "lr": 3e-4, "shaping_horizon": 0}
+# agent: a tenth of the learning rate, 3e-4 for the human model (--human-lr), the sparse reward only, one env per
+# partner slot; docs/aa_study.md)
+COOP_DEFAULTS = {"num_envs": 40, "total_env_steps": 1_000_000, "lr": 1e-4, "shaping_horizon": 0}
 
 
 def main(argv=None):
@@ -47,12 +49,15 @@ def main(argv=None):
     p.add_argument("--no-human-model", action="store_true", help="no model (and archetype) for human-like partners")
     p.add_argument("--human-model-share", type=float, default=r.human_model_share,
                    help="share of BC_train in the human model's pool (default: %(default)s)")
+    p.add_argument("--human-lr", type=float, default=r.human_lr,
+                   help="the human model's learning rate (default: %(default)s; the others train at --lr)")
     add_ppo_args(p)
     p.set_defaults(**COOP_DEFAULTS)
     a = p.parse_args(argv)
     config = config_from_args(a, checkpoint_fractions=(1.0,))
     recipe = CoopRecipe(sharpen=a.sharpen, generalist_share=a.generalist_share, human_share=a.human_share,
-                        human_model=not a.no_human_model, human_model_share=a.human_model_share)
+                        human_model=not a.no_human_model, human_model_share=a.human_model_share,
+                        human_lr=a.human_lr)
     run_dir = a.run_dir or f"runs/coop_{config.layout}"
     init = a.init or f"runs/fcp_{config.layout}/stage2"
     uses_bc = recipe.human_model or recipe.human_share > 0

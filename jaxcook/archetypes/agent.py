@@ -76,12 +76,20 @@ class AAAgent:
     # heaviest archetype's model: weights 0.58 / 0.23 / 0.15 / 0.04 become 0.79 / 0.12 / 0.05 / 0.00 at 2); None:
     # the rule's own (:data:`RULE_SHARPEN`: 2 for "mix", as measured in docs/aa_study.md; 1, the raw weights, else)
     sharpen: float | None = None
+    # lean on the generalist model (index ``generalist``; -1: the last, the human model of train/coop.py) while the
+    # partner's weights are young: the weights used at step t are c w + (1 - c) e_generalist with c = t / (t +
+    # trust); 0 = off
+    trust: int = 0
+    generalist: int = -1
 
     def __post_init__(self):
         if self.rule not in RULES:
             raise ValueError(f"unknown AA rule {self.rule!r}; choose from {RULES}")
         if self.sharpen is not None and not self.sharpen > 0:
             raise ValueError(f"sharpen must be > 0, got {self.sharpen}")
+        if self.trust < 0 or not -self.num_models <= self.generalist < self.num_models:
+            raise ValueError(f"trust must be >= 0 and generalist one of the {self.num_models} models, got "
+                             f"{self.trust}, {self.generalist}")
 
     @property
     def power(self) -> float:
@@ -103,6 +111,10 @@ class AAAgent:
         if self.power != 1.0:
             w = w ** self.power
             w = w / jnp.maximum(w.sum(-1, keepdims=True), 1e-30)
+        if self.trust > 0:
+            c = (t / (t + self.trust)).astype(jnp.float32)  # [B, 1]
+            prior = jax.nn.one_hot(self.generalist % self.num_models, self.num_models, dtype=jnp.float32)
+            w = c * w + (1.0 - c) * prior
         return feats, w
 
     def act(self, params: AAParams, obs, state, seat, carry: AACarry, key, env_params):

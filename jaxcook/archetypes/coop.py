@@ -131,6 +131,9 @@ class CoopRecipe:
     human_model: bool = True
     human_model_share: float = 0.75
     human_point_games: int = 32
+    # the human model's learning rate (None: the config's): it has further to go from the generalist than the
+    # archetype models, which stay close to it at the config's lower rate
+    human_lr: float | None = 3e-4
 
     def validate(self) -> CoopRecipe:
         for name in ("generalist_share", "human_share", "human_model_share"):
@@ -140,6 +143,8 @@ class CoopRecipe:
             raise ValueError(f"sharpen must be >= 0, got {self.sharpen}")
         if self.human_point_games < 1:
             raise ValueError(f"human_point_games must be >= 1, got {self.human_point_games}")
+        if self.human_lr is not None and not self.human_lr > 0:
+            raise ValueError(f"human_lr must be > 0, got {self.human_lr}")
         return self
 
 
@@ -221,7 +226,7 @@ def train_coop_models(population_dir: str | Path, archetypes_path: str | Path, p
     pools = neighbourhood(weights, recipe.sharpen, recipe.generalist_share)
     k_arch = len(pools)
     archetypes = np.asarray(arch["archetypes"], np.float64)
-    plans = [(f"archetype{k}", k, pools[k], recipe.human_share) for k in range(k_arch)]
+    plans = [(f"archetype{k}", k, pools[k], recipe.human_share, config) for k in range(k_arch)]
     hpoint = None
     if recipe.human_model:
         env_params = make_params(config.layout, config.rules, horizon=config.horizon, cook_time=config.cook_time)
@@ -231,7 +236,8 @@ def train_coop_models(population_dir: str | Path, archetypes_path: str | Path, p
         archetypes = np.concatenate([archetypes, hpoint[None]])
         uniform = np.zeros((len(names), 3))
         uniform[:, 2] = 1.0 / len(names)
-        plans.append(("human", k_arch, uniform, recipe.human_model_share))
+        human_config = config if recipe.human_lr is None else dataclasses.replace(config, lr=recipe.human_lr)
+        plans.append(("human", k_arch, uniform, recipe.human_model_share, human_config))
         log(f"the human archetype (BC's features with the generalist): {np.round(hpoint, 2).tolist()}")
     run_dir = Path(run_dir)
     out = {"archetypes": archetypes.tolist(), "features": arch["features"], "population": str(population_dir),
@@ -240,14 +246,14 @@ def train_coop_models(population_dir: str | Path, archetypes_path: str | Path, p
            "member_weights": weights.tolist(), "models": []}
     bc_info = None if bc is None else {"path": str(bc), "sha256": _digest(bc)}
     init_info = {"path": str(init_path), "sha256": _digest(init_path)}
-    for name, k, probs, share in plans:
+    for name, k, probs, share, model_config in plans:
         partner, params, desc = _pool(net, pmeta["obs"], stacked, bc_model, probs, share, config.num_envs)
         seat_names = ("seat 0", "seat 1", "either seat")
         top = np.argsort(-probs.ravel())[:3]
         log(f"== {name} ({k + 1}/{len(plans)}): {desc['bc']}/{desc['slots']} slots BC, the heaviest partners "
             + ", ".join(f"{names[i // 3]} in {seat_names[i % 3]} {probs.ravel()[i] * (1 - share):.0%}" for i in top))
         info = {"pool": desc, "members": list(names), "archetype": k, "bc": bc_info if desc["bc"] else None}
-        res = train_population(config, [seed], run_dir / name, partner=partner, partner_params=params,
+        res = train_population(model_config, [seed], run_dir / name, partner=partner, partner_params=params,
                                partner_info=info, chunk_updates=chunk_updates, allow_finished=True, log=log,
                                title=f"cooperative model: {name}", kind="coop", init_params=init_params,
                                init_info=init_info)
