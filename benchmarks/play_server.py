@@ -236,4 +236,4 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    run_script(main)
+    run_script(main, compile_cache=False)  # it times compiles

@@ -90,4 +90,4 @@ def time_split(layout: str) -> None:
 
 
 if __name__ == "__main__":
-    run_script(main)
+    run_script(main, compile_cache=False)  # it times compiles

@@ -31,6 +31,10 @@ if not os.environ.get("JAXCOOK_TESTS_NO_COMPILE_CACHE"):
         atexit.register(shutil.rmtree, os.environ["JAXCOOK_TESTS_XLA_CACHE"], ignore_errors=True)
     jax.config.update("jax_compilation_cache_dir", os.environ["JAXCOOK_TESTS_XLA_CACHE"])
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+    # the scripts' own cache (jaxcook.io.cli.run_script), in the scripts the tests start as processes: this one
+    os.environ["JAXCOOK_COMPILE_CACHE_DIR"] = os.environ["JAXCOOK_TESTS_XLA_CACHE"]
+else:  # and none at all, never the user's ~/.cache/jaxcook/xla
+    os.environ["JAXCOOK_NO_COMPILE_CACHE"] = "1"
 
 from jaxcook.env import transition  # noqa: E402  (after the platform is set)
 

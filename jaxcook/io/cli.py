@@ -6,6 +6,12 @@
   data, configs: ``ValueError`` and its subclasses, missing or unreadable files) into one line on stderr and
   exit status 2, without a traceback. ``JAXCOOK_TRACEBACK=1`` re-raises them, for debugging. An interrupt
   ends with status 130 and says that what was saved is kept (runs resume from their last chunk).
+* :func:`run_script` also turns on JAX's persistent compilation cache (:func:`enable_compile_cache`): a second
+  run of the same command reads its compiled programs back instead of compiling them again. The cache lives in
+  ``$JAXCOOK_COMPILE_CACHE_DIR``, else ``$XDG_CACHE_HOME/jaxcook/xla``, else ``~/.cache/jaxcook/xla``. Off with
+  ``--no-compile-cache`` (any script) or ``JAXCOOK_NO_COMPILE_CACHE=1``; benchmarks that time compiles run with
+  ``run_script(main, compile_cache=False)``. A cache JAX is already given (``JAX_COMPILATION_CACHE_DIR``, or
+  the test suite's own) is left as it is.
 """
 
 from __future__ import annotations
@@ -57,11 +63,72 @@ class OneLineParser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
 
 
-def run_script(main: Callable[[], object], argv: list[str] | None = None) -> None:
-    """Run ``main(argv)`` with the errors a user can fix reported in one line (exit status 2)."""
+NO_COMPILE_CACHE_FLAG = "--no-compile-cache"
+NO_COMPILE_CACHE_ENV = "JAXCOOK_NO_COMPILE_CACHE"
+COMPILE_CACHE_DIR_ENV = "JAXCOOK_COMPILE_CACHE_DIR"
+#: programs that compile faster than this are not written to the cache (JAX's own default is 1 s)
+COMPILE_CACHE_MIN_SECONDS = 0.5
+
+
+def compile_cache_dir() -> Path:
+    """Where the scripts keep compiled programs: ``$JAXCOOK_COMPILE_CACHE_DIR``, else
+    ``$XDG_CACHE_HOME/jaxcook/xla``, else ``~/.cache/jaxcook/xla``."""
+    if os.environ.get(COMPILE_CACHE_DIR_ENV):
+        return Path(os.environ[COMPILE_CACHE_DIR_ENV]).expanduser()
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base).expanduser() / "jaxcook" / "xla"
+
+
+def _env_true(name: str) -> bool:
+    return os.environ.get(name, "").strip().lower() not in ("", "0", "false", "no", "off")
+
+
+def enable_compile_cache(enabled: bool = True) -> Path | None:
+    """Turn JAX's persistent compilation cache on in :func:`compile_cache_dir` (before anything compiles);
+    returns the directory in use, or None when there is none. ``enabled`` False (a benchmark that times its
+    compiles, ``--no-compile-cache``) switches JAX's cache off, even one JAX was given. With
+    ``$JAXCOOK_NO_COMPILE_CACHE`` set no cache is set up (one JAX was given is left as it is), and JAX's own
+    ``JAX_ENABLE_COMPILATION_CACHE=false`` is respected. A directory JAX already has (its
+    ``JAX_COMPILATION_CACHE_DIR``, the test suite's) is kept."""
+    import jax
+
+    if not enabled:
+        jax.config.update("jax_enable_compilation_cache", False)
+        return None
+    if not jax.config.jax_enable_compilation_cache:
+        return None
+    if jax.config.jax_compilation_cache_dir:
+        return Path(jax.config.jax_compilation_cache_dir)
+    if _env_true(NO_COMPILE_CACHE_ENV):
+        return None
+    path = compile_cache_dir()
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as e:  # an unwritable cache costs only the compiles: say so and go on without it
+        print(f"{Path(sys.argv[0]).name}: note: no compilation cache ({path}: {e.strerror})", file=sys.stderr)
+        return None
+    jax.config.update("jax_compilation_cache_dir", str(path))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", COMPILE_CACHE_MIN_SECONDS)
+    return path
+
+
+def run_script(main: Callable[[], object], argv: list[str] | None = None, compile_cache: bool = True) -> None:
+    """Run ``main(argv)`` with the errors a user can fix reported in one line (exit status 2), JAX's persistent
+    compilation cache on unless ``compile_cache`` is False or the command line says ``--no-compile-cache``
+    (taken out of ``argv`` before ``main`` sees it; see :func:`enable_compile_cache`)."""
     prog = Path(sys.argv[0]).name
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if NO_COMPILE_CACHE_FLAG in argv:
+        argv = [a for a in argv if a != NO_COMPILE_CACHE_FLAG]
+        compile_cache = False
+    enable_compile_cache(compile_cache)
     try:
         main(argv)
+    except SystemExit as e:
+        if e.code in (0, None) and ("-h" in argv or "--help" in argv):
+            print(f"\n{NO_COMPILE_CACHE_FLAG}: do not use the compilation cache ({compile_cache_dir()}; "
+                  f"also {NO_COMPILE_CACHE_ENV}=1)")
+        raise
     except KeyboardInterrupt:
         print(f"{prog}: interrupted; everything saved so far is kept (run the same command to resume)",
               file=sys.stderr)
