@@ -21,12 +21,15 @@ ALLOWED: dict[str, set[str]] = {
     "solvers": set(),  # pure numerical algorithms with no game knowledge
     "agents": {"env", "io"},  # the policy interface, networks, game loops, loading policies
     "human": {"env", "io", "agents"},  # the 2019 data, behaviour cloning
+    "compat": {"env", "io", "agents"},  # faces for other projects' APIs (JaxMARL, PettingZoo, Gymnasium, overcooked_ai)
     "rl": {"env", "io", "agents", "human"},  # PPO, runs, FCP, PPO_BC (with BC partners)
     "archetypes": {"env", "io", "agents", "human", "rl", "solvers"},  # the AA study
     "styles": {"env", "io", "agents", "human", "rl", "solvers"},  # the player-style study
     "evaluation": {"env", "io", "agents", "human", "rl", "solvers", "archetypes", "styles"},
-    "web": {"env", "io", "agents", "human", "rl", "solvers", "archetypes", "styles", "evaluation"},
-    "study": {"env", "io", "agents", "human", "rl", "solvers", "archetypes", "styles", "evaluation", "web"},
+    # the pretrained agents shipped in the package: loading them, their cards (scores from agents.play)
+    "zoo": {"env", "io", "agents", "human"},
+    "web": {"env", "io", "agents", "human", "rl", "solvers", "archetypes", "styles", "evaluation", "zoo"},
+    "study": {"env", "io", "agents", "human", "rl", "solvers", "archetypes", "styles", "evaluation", "web", "zoo"},
 }
 TOP = {"__init__": {"env"}}  # jaxcook/__init__.py re-exports the simulator only
 
