@@ -16,6 +16,12 @@ checkpoint files, evaluations and plots. Seeds run one after another, then the 5
 ``--jaxmarl-repo PATH``: a checkout of github.com/FLAIROx/JaxMARL; its ``baselines/IPPO/ippo_ff_overcooked.py``
 runs from there (``benchmarks/peers/jaxmarl_ippo_script.py``) on the installed ``jaxmarl`` (``pip install -e
 ".[bench]"``: the PyPI 0.2.0 release). Writes ``OUT/time_to_competence.json`` and ``OUT/curves.png``.
+
+``--trainers`` picks what runs (default ``jaxcook,ippo``): ``ippo_jaxcook`` is the same IPPO script on jaxcook's
+JaxMARL face (:mod:`jaxcook.compat.jaxmarl_env`), the one line of ``make_train`` that builds the env changed and
+nothing else, seeds alternating with the script on JaxMARL's env:
+
+    python benchmarks/time_to_competence.py --jaxmarl-repo ~/src/JaxMARL --trainers ippo,ippo_jaxcook --population 0
 """
 
 from __future__ import annotations
@@ -68,15 +74,30 @@ def _jaxcook_worker(seeds: int, seed: int, layout: str, chunk: int, max_env_step
     return run | {"config": {k: (list(v) if isinstance(v, tuple) else v) for k, v in vars(cfg).items()}}
 
 
-def _ippo_worker(repo: str, seed: int, layout: str, max_env_steps: int | None) -> dict:
+def _ippo_worker(repo: str, seed: int, layout: str, max_env_steps: int | None, env: str = "jaxmarl") -> dict:
     sys.path.insert(0, str(HERE))
     from peers.jaxmarl_ippo_script import run_ippo_script
 
     def progress(rec):
         if rec[1] % (2048 * 50) == 0:
-            print(f"IPPO seed {seed}: {rec[1]:>9,d} env steps, return {rec[2]:6.1f}", file=sys.stderr, flush=True)
+            print(f"IPPO ({env} env) seed {seed}: {rec[1]:>9,d} env steps, return {rec[2]:6.1f}", file=sys.stderr,
+                  flush=True)
 
-    return run_ippo_script(repo, layout, seed, total_timesteps=max_env_steps, progress=progress)
+    return run_ippo_script(repo, layout, seed, total_timesteps=max_env_steps, progress=progress, env=env)
+
+
+TRAINERS = ("jaxcook", "ippo", "ippo_jaxcook")
+LABELS = {"jaxcook": "jaxcook (default PPO, 1 seed)", "ippo": "JaxMARL IPPO script (1 seed)",
+          "ippo_jaxcook": "JaxMARL IPPO script on jaxcook's env (1 seed)",
+          "population": "jaxcook population (5 seeds vmapped, worst seed)"}
+
+
+def _trainers(v: str) -> tuple[str, ...]:
+    out = tuple(dict.fromkeys(x.strip() for x in v.split(",") if x.strip()))
+    bad = [x for x in out if x not in TRAINERS]
+    if bad or not out:
+        raise argparse.ArgumentTypeError(f"expected a comma-separated subset of {','.join(TRAINERS)}, got {v!r}")
+    return out
 
 
 def _spawn(args: list[str], out: Path) -> dict:
@@ -113,13 +134,12 @@ def _plot(runs: dict, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(8, 4.5))
-    colours = {"jaxcook": "tab:blue", "ippo": "tab:orange", "population": "tab:green"}
+    colours = {"jaxcook": "tab:blue", "ippo": "tab:orange", "ippo_jaxcook": "tab:red", "population": "tab:green"}
     for name, items in runs.items():
         for k, run in enumerate(items):
             rets = np.asarray(run["returns"], np.float64)
             rets = rets.min(1) if rets.ndim == 2 else rets
-            label = {"jaxcook": "jaxcook (default PPO, 1 seed)", "ippo": "JaxMARL IPPO script (1 seed)",
-                     "population": "jaxcook population (5 seeds vmapped, worst seed)"}[name]
+            label = LABELS[name]
             ax.plot(run["wall_s"], rets, color=colours[name], lw=1.2, alpha=0.85, label=label if k == 0 else None)
     ax.axhline(200, color="grey", ls="--", lw=0.8)
     ax.set_xlabel("wall clock, compile included (s)")
@@ -135,6 +155,9 @@ def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--jaxmarl-repo", default=None, help="a checkout of the JaxMARL repository (its IPPO script)")
     p.add_argument("--no-peer", action="store_true", help="jaxcook only")
+    p.add_argument("--trainers", type=_trainers, default=("jaxcook", "ippo"),
+                   help="what runs, seeds alternating: jaxcook (its default PPO), ippo (JaxMARL's IPPO script), "
+                        "ippo_jaxcook (the script on jaxcook's JaxMARL face) (default: jaxcook,ippo)")
     p.add_argument("--seeds", type=positive_int, default=3, help="seeds per trainer (default: %(default)s)")
     p.add_argument("--population", type=nonnegative_int, default=5,
                    help="seeds of the vmapped population run (0: none; default: %(default)s)")
@@ -146,7 +169,7 @@ def main(argv=None):
     p.add_argument("--max-env-steps", type=positive_int, default=None,
                    help="cut both budgets to this many env steps (default: each trainer's own)")
     p.add_argument("--out", default="benchmarks/results/time_to_competence")
-    p.add_argument("--worker", choices=("jaxcook", "ippo"), default=None, help=argparse.SUPPRESS)
+    p.add_argument("--worker", choices=TRAINERS, default=None, help=argparse.SUPPRESS)
     p.add_argument("--worker-seed", type=nonnegative_int, default=0, help=argparse.SUPPRESS)
     p.add_argument("--worker-seeds", type=positive_int, default=1, help=argparse.SUPPRESS)
     p.add_argument("--worker-out", default=None, help=argparse.SUPPRESS)
@@ -158,28 +181,32 @@ def main(argv=None):
             res = _jaxcook_worker(a.worker_seeds, a.worker_seed, a.layout, a.chunk_updates, a.max_env_steps,
                                   _overrides(a.set))
         else:
-            res = _ippo_worker(a.jaxmarl_repo, a.worker_seed, a.layout, a.max_env_steps)
+            res = _ippo_worker(a.jaxmarl_repo, a.worker_seed, a.layout, a.max_env_steps,
+                               env="jaxcook" if a.worker == "ippo_jaxcook" else "jaxmarl")
         Path(a.worker_out).write_text(json.dumps(res))
         return
-    if not a.no_peer:
+    trainers = tuple(t for t in a.trainers if not (a.no_peer and t.startswith("ippo")))
+    if not trainers and not a.population:
+        raise BenchError("nothing to run: --trainers has only peers and --no-peer is given, and --population 0")
+    if any(t.startswith("ippo") for t in trainers):
         if not a.jaxmarl_repo:
             raise BenchError("--jaxmarl-repo PATH (a checkout of github.com/FLAIROx/JaxMARL), or --no-peer")
         sys.path.insert(0, str(HERE))
-        from peers.jaxmarl_ippo_script import read_config
+        from peers.jaxmarl_ippo_script import read_config, script_source
 
         read_config(a.jaxmarl_repo)  # the script and its config are there, before anything runs
+        if "ippo_jaxcook" in trainers:
+            script_source(a.jaxmarl_repo, "jaxcook")  # and its env line, to be changed
     _overrides(a.set)  # a bad --set fails here, before anything runs
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     common = ["--layout", a.layout, "--chunk-updates", str(a.chunk_updates)] + [f"--set={x}" for x in a.set]
     common += ["--max-env-steps", str(a.max_env_steps)] if a.max_env_steps else []
-    runs: dict[str, list] = {"jaxcook": [], "ippo": [], "population": []}
+    runs: dict[str, list] = {"jaxcook": [], "ippo": [], "ippo_jaxcook": [], "population": []}
     for s in range(a.seeds):
-        runs["jaxcook"].append(_spawn(["--worker", "jaxcook", "--worker-seed", str(s), *common],
-                                      out / f"jaxcook_seed{s}.json"))
-        if not a.no_peer:
-            runs["ippo"].append(_spawn(["--worker", "ippo", "--worker-seed", str(s), "--jaxmarl-repo",
-                                        a.jaxmarl_repo, *common], out / f"ippo_seed{s}.json"))
+        for t in trainers:
+            peer = ["--jaxmarl-repo", a.jaxmarl_repo] if t.startswith("ippo") else []
+            runs[t].append(_spawn(["--worker", t, "--worker-seed", str(s), *peer, *common], out / f"{t}_seed{s}.json"))
     if a.population:
         runs["population"].append(_spawn(["--worker", "jaxcook", "--worker-seeds", str(a.population), *common],
                                          out / "population.json"))
@@ -194,9 +221,11 @@ def main(argv=None):
             "median_competent_env_steps": _median([r["competent"] and r["competent"]["env_steps"] for r in rows]),
             "median_final_return": _median([r["final_return"] for r in rows]),
             "median_env_steps_per_s": _median([r["env_steps_per_s"] for r in rows])}
-    jc, ip = result["runs"].get("jaxcook"), result["runs"].get("ippo")
+    jc, ip, ij = (result["runs"].get(k) for k in ("jaxcook", "ippo", "ippo_jaxcook"))
     if jc and ip and jc["median_competent_s"] and ip["median_competent_s"]:
         result["ratio_competent_s"] = ip["median_competent_s"] / jc["median_competent_s"]
+    if ij and ip and ij["median_competent_s"] and ip["median_competent_s"]:
+        result["ratio_ippo_env_competent_s"] = ip["median_competent_s"] / ij["median_competent_s"]
     (out / "time_to_competence.json").write_text(json.dumps(result | {"curves": runs}, indent=1))
     try:
         _plot({k: v for k, v in runs.items() if v}, out / "curves.png")
@@ -210,6 +239,9 @@ def main(argv=None):
             f"{r['median_env_steps_per_s']:,.0f} env-steps/s over the whole run")
     if "ratio_competent_s" in result:
         print(f"jaxcook competent x{result['ratio_competent_s']:.2f} sooner than the IPPO script (median wall clock)")
+    if "ratio_ippo_env_competent_s" in result:
+        print(f"the IPPO script competent x{result['ratio_ippo_env_competent_s']:.2f} sooner on jaxcook's env than on "
+              "JaxMARL's (median wall clock)")
     print(f"written: {out / 'time_to_competence.json'}, {out / 'curves.png'}")
 
 

@@ -6,18 +6,25 @@ where the curve is read: env steps, the logged ``returned_episode_returns``, the
 ``hydra`` and ``omegaconf`` (its ``main`` is not called: ``make_train(config)`` is, as ``main`` does, with the
 layout and seed set). The ``jaxmarl`` package it imports is the one installed (``pip install jaxmarl==0.2.0``,
 the PyPI release, or ``pip install -e <checkout>``).
+
+``env="jaxcook"`` runs the same script on jaxcook's JaxMARL face (:mod:`jaxcook.compat.jaxmarl_env`) with one line
+of it changed, the one that builds the env in ``make_train`` (:data:`JAXMARL_LINE` -> :data:`JAXCOOK_LINE`); the
+layout is then passed by name (the 2019 layout, exact to the reference engine) instead of JaxMARL's layout dict.
 """
 
 from __future__ import annotations
 
 import contextlib
-import importlib.util
 import sys
 import time
 import types
 from pathlib import Path
 
 SCRIPT = Path("baselines/IPPO/ippo_ff_overcooked.py")
+#: the line of make_train that builds the env, and what it becomes to train on jaxcook's face
+JAXMARL_LINE = '    env = jaxmarl.make(config["ENV_NAME"], **config["ENV_KWARGS"])'
+JAXCOOK_LINE = ('    env = __import__("jaxcook.compat.jaxmarl_env", fromlist=["make"]).make(config["ENV_NAME"], '
+                '**config["ENV_KWARGS"])')
 CONFIG = Path("baselines/IPPO/config/ippo_ff_overcooked.yaml")
 
 
@@ -69,11 +76,27 @@ def _stubs(log):
                 sys.modules[n] = m
 
 
+def script_source(repo: str | Path, env: str = "jaxmarl") -> str:
+    """The script's text, with (``env="jaxcook"``) its one env-building line in ``make_train`` changed."""
+    text = (Path(repo) / SCRIPT).read_text()
+    if env == "jaxmarl":
+        return text
+    if env != "jaxcook":
+        raise PeerError(f"env must be 'jaxmarl' or 'jaxcook', got {env!r}")
+    head, sep, body = text.partition("def make_train(config):\n")
+    if not sep or not body.startswith(JAXMARL_LINE + "\n"):
+        raise PeerError(f"{Path(repo) / SCRIPT}: make_train does not start with the line {JAXMARL_LINE.strip()!r} "
+                        "(another version of the script?)")
+    return head + sep + JAXCOOK_LINE + body[len(JAXMARL_LINE):]
+
+
 def run_ippo_script(repo: str | Path, layout: str = "cramped_room", seed: int = 0,
-                    total_timesteps: float | None = None, progress=None) -> dict:
-    """Train one seed with the script's ``make_train``; returns the curve (per update: env steps, logged
-    return, wall seconds since the start, compile included) and the config used."""
+                    total_timesteps: float | None = None, progress=None, env: str = "jaxmarl") -> dict:
+    """Train one seed with the script's ``make_train`` (on JaxMARL's env, or ``env="jaxcook"`` on jaxcook's
+    face); returns the curve (per update: env steps, logged return, wall seconds since the start, compile
+    included) and the config used."""
     config = read_config(repo)
+    source = script_source(repo, env)
     records: list[tuple[float, int, float]] = []
 
     def log(metric):
@@ -86,17 +109,19 @@ def run_ippo_script(repo: str | Path, layout: str = "cramped_room", seed: int = 
         try:
             import jax
 
-            spec = importlib.util.spec_from_file_location("jaxmarl_ippo_ff_overcooked", Path(repo) / SCRIPT)
-            mod = importlib.util.module_from_spec(spec)
+            mod = types.ModuleType("jaxmarl_ippo_ff_overcooked")
+            mod.__file__ = str(Path(repo) / SCRIPT)
+            sys.modules[mod.__name__] = mod  # its flax modules (dataclasses) look their module up
             with contextlib.redirect_stdout(sys.stderr):
-                spec.loader.exec_module(mod)
+                exec(compile(source, mod.__file__, "exec"), mod.__dict__)
         except ImportError as e:
             raise PeerError(f"{Path(repo) / SCRIPT} cannot be imported here ({e}); it needs jaxmarl "
                             "(pip install jaxmarl==0.2.0), distrax and optax") from None
         layouts = mod.overcooked_layouts
         if layout not in layouts:
             raise PeerError(f"JaxMARL has no layout {layout!r}; it has {sorted(layouts)}")
-        config["ENV_KWARGS"] = dict(config.get("ENV_KWARGS") or {}, layout=layouts[layout])
+        config["ENV_KWARGS"] = dict(config.get("ENV_KWARGS") or {},
+                                    layout=layouts[layout] if env == "jaxmarl" else layout)
         config["SEED"], config["NUM_SEEDS"] = seed, 1
         if total_timesteps is not None:
             config["TOTAL_TIMESTEPS"] = float(total_timesteps)
@@ -108,4 +133,5 @@ def run_ippo_script(repo: str | Path, layout: str = "cramped_room", seed: int = 
     records.sort(key=lambda r: r[1])
     shown = {k: v for k, v in config.items() if k not in ("ENV_KWARGS", "ENTITY", "PROJECT", "WANDB_MODE")}
     return {"env_steps": [r[1] for r in records], "returns": [r[2] for r in records],
-            "wall_s": [r[0] - t0 for r in records], "total_wall_s": wall, "config": shown | {"layout": layout}}
+            "wall_s": [r[0] - t0 for r in records], "total_wall_s": wall,
+            "config": shown | {"layout": layout, "env": env}}
