@@ -16,12 +16,12 @@ from jaxcook.evaluation.aa_study import compare_sets, format_sets
 from jaxcook.io.cli import fraction, run_script
 from jaxcook.io.provenance import provenance
 
-# (title, partner groups pooled, the agents each is compared with): unseen self-play partners drawn from each held-out
-# set; the human proxy and the biased partners are the same partners in every set (their cells pooled over the
-# sets' independent games)
-COMPARISONS = (("unseen self-play partners", ("held-out seeds", "near archetypes"), ("FCP", "PPO_SP")),
-               ("the human proxy", ("H_proxy",), ("PPO_BC", "FCP")),
-               ("biased (HSP) partners", ("biased (HSP)",), ("FCP", "PPO_BC")))
+# (title, partner groups pooled, the agents each is compared with, per held-out set): unseen self-play partners drawn
+# from each held-out set, pooled over the sets; the human proxy and the biased partners are the same partners in
+# every set, played with the same keys (the same games), so they are read from the first set only
+COMPARISONS = (("unseen self-play partners", ("held-out seeds", "near archetypes"), ("FCP", "PPO_SP"), True),
+               ("the human proxy", ("H_proxy",), ("PPO_BC", "FCP"), False),
+               ("biased (HSP) partners", ("biased (HSP)",), ("FCP", "PPO_BC"), False))
 
 
 def main(argv=None):
@@ -39,13 +39,15 @@ def main(argv=None):
             raise ValueError(f"{f}: no such file (run eval/aa_study.py --out {d})")
         results[Path(d).name] = json.loads(f.read_text())
     out, texts = {}, []
-    for title, groups, baselines in COMPARISONS:
-        if not all(g in r["groups"] for r in results.values() for g in groups):
+    first = next(iter(results))
+    for title, groups, baselines, per_set in COMPARISONS:
+        these = results if per_set else {first: results[first]}
+        if not all(g in r["groups"] for r in these.values() for g in groups):
             continue  # e.g. a study run without --biased
         for baseline in baselines:
-            if not all(baseline in r["agents"] for r in results.values()):
+            if not all(baseline in r["agents"] for r in these.values()):
                 continue
-            cmp = compare_sets(results, groups=groups, baseline=baseline, level=a.level)
+            cmp = compare_sets(these, groups=groups, baseline=baseline, level=a.level)
             out[f"{title} vs {baseline}"] = cmp
             texts.append(f"== {title}, vs {baseline}\n" + format_sets(cmp))
     if not out:

@@ -4,7 +4,7 @@
     python eval/play_server.py --partner scripted                       # nothing to train first
     python eval/play_server.py --partner runs/selfplay_cramped_room     # a run of train/selfplay.py
     python eval/play_server.py --partner sp=runs/fcp_cramped_room --partner bc=runs/bc/cramped_room/train \\
-        --partner aa=runs/coop_cramped/coop.json --partner random
+        --partner aa=runs/coop_cramped_room/coop.json --partner random
 
 then open http://127.0.0.1:8000/ and play (arrow keys / WASD, space). Partners: ``random``, ``scripted[:EPS]``,
 a run directory (self-play, PPO_BC, FCP), a checkpoint file, a BC model directory, an AA agent's coop.json;

@@ -254,7 +254,7 @@ def test_partner_pools_place_members_in_their_seats_and_bc_in_its_share():
     assert np.bincount(np.asarray(params.which)).tolist() == [6, 2]  # 6 population slots, 2 BC slots
 
 
-def test_sharpening_squares_the_weights_for_mix_by_default_and_leaves_the_papers_rule_raw():
+def test_sharpening_raises_the_weights_for_mix_by_default_and_leaves_the_papers_rule_raw():
     from jaxcook.archetypes.agent import RULE_SHARPEN
 
     env = Overcooked(obs="featurized96")
@@ -275,8 +275,8 @@ def test_sharpening_squares_the_weights_for_mix_by_default_and_leaves_the_papers
     w = raw["sample", None]
     assert w.max() < 0.95 and (w > 0.01).sum() >= 2  # a mixed partner
     np.testing.assert_allclose(raw["mix", 1.0], w, atol=1e-6)
-    assert RULE_SHARPEN["mix"] == 2.0
-    np.testing.assert_allclose(raw["mix", None], w ** 2 / (w ** 2).sum(), atol=1e-5)
+    assert RULE_SHARPEN["mix"] == 4.0
+    np.testing.assert_allclose(raw["mix", None], w ** 4 / (w ** 4).sum(), atol=1e-5)
     np.testing.assert_allclose(raw["mix", 3.0], w ** 3 / (w ** 3).sum(), atol=1e-5)
     # leaning on the generalist (the last model) while the weights are young: at step 100 with trust 300, 1/4 theirs
     np.testing.assert_allclose(raw["mix", 300], 0.25 * w + 0.75 * np.eye(3)[2], atol=1e-5)

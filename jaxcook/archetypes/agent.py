@@ -31,12 +31,12 @@ from jaxcook.archetypes.playdata import FEATURE_MATRIX
 from jaxcook.solvers.simplex import SimplexProjector, project
 
 RULES = ("sample", "mix", "ema", "hysteresis")
-#: the rule the AA agent plays by unless told otherwise: ``"mix"`` with the weights squared scored highest with
+#: the rule the AA agent plays by unless told otherwise: ``"mix"`` with the weights to the 4th power scored best with
 #: unseen and human-proxy partners of the rules measured, without the paper's per-step model draws' indecision
 #: (docs/aa_study.md)
 DEFAULT_RULE = "mix"
 #: each rule's default sharpening of the weights (:attr:`AAAgent.sharpen`)
-RULE_SHARPEN = {"mix": 2.0}
+RULE_SHARPEN = {"mix": 4.0}
 
 
 @struct.dataclass
@@ -73,8 +73,8 @@ class AAAgent:
     margin: float = 0.2  # "hysteresis": how much heavier another model must be to take over
     horizon: int = 400
     # the alignment's weights raised to this power and renormalised before the rule uses them (> 1 leans on the
-    # heaviest archetype's model: weights 0.58 / 0.23 / 0.15 / 0.04 become 0.79 / 0.12 / 0.05 / 0.00 at 2); None:
-    # the rule's own (:data:`RULE_SHARPEN`: 2 for "mix", as measured in docs/aa_study.md; 1, the raw weights, else)
+    # heaviest archetype's model: weights 0.58 / 0.23 / 0.15 / 0.04 become 0.97 / 0.02 / 0.00 / 0.00 at 4); None:
+    # the rule's own (:data:`RULE_SHARPEN`: 4 for "mix", as measured in docs/aa_study.md; 1, the raw weights, else)
     sharpen: float | None = None
     # lean on the generalist model (index ``generalist``; -1: the last, the human model of train/coop.py) while the
     # partner's weights are young: the weights used at step t are c w + (1 - c) e_generalist with c = t / (t +
