@@ -117,7 +117,7 @@ def test_aa_study_chain(workdir, monkeypatch, human_cache):
     coop = json.loads((workdir / "runs/coop_cramped_room/coop.json").read_text())
     assert arch["k"] == 3 and [m["name"] for m in coop["models"]] == ["archetype0", "archetype1", "archetype2", "human"]
     assert len(coop["archetypes"]) == 4 and coop["human_archetype"] == 3  # the human model has its archetype
-    for name in ("aa_study_heldout300", "aa_study_heldout400"):
+    for name in ("aa_study_heldout600", "aa_study_heldout700"):
         study = json.loads((workdir / "results" / name / "aa_study.json").read_text())
         assert {"held-out seeds", "near archetypes", "H_proxy", "biased (HSP)"} <= set(study["groups"])
         assert set(study["diagnosis"]) == set(study["groups"])  # each model alone and the oracle, per group
