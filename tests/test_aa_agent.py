@@ -244,14 +244,17 @@ def test_partner_pools_place_members_in_their_seats_and_bc_in_its_share():
                                                    range(2)])
     probs = np.array([[0.5, 0.0, 0.0], [0.0, 0.25, 0.25]])  # member 0 in seat 0; member 1 in seat 1 or drawn
     spec, params, desc = _pool(net, "featurized96", pop, None, probs, 0.0, 8)
-    assert isinstance(spec.policy, NetworkPolicy) and spec.seats == (0, 0, 0, 0, 1, 1, -1, -1)
+    assert isinstance(spec.policy, NetworkPolicy) and spec.seated
+    assert np.asarray(params.seats).tolist() == [0, 0, 0, 0, 1, 1, -1, -1]
     assert desc == {"slots": 8, "members": [4, 4], "bc": 0, "fixed_seats": 6}
-    np.testing.assert_array_equal(params["params"]["Dense_0"]["kernel"][4], pop["params"]["Dense_0"]["kernel"][1])
+    np.testing.assert_array_equal(params.params["params"]["Dense_0"]["kernel"][4],
+                                  pop["params"]["Dense_0"]["kernel"][1])
     bc_net = make_network("bc", hidden=(8,))
     bc = (bc_net, bc_net.init(jax.random.PRNGKey(9), jnp.zeros((1, 62))), "featurized62")
     spec, params, desc = _pool(net, "featurized96", pop, bc, probs, 0.25, 8)
-    assert isinstance(spec.policy, PoolPolicy) and desc["bc"] == 2 and spec.seats[-2:] == (-1, -1)
-    assert np.bincount(np.asarray(params.which)).tolist() == [6, 2]  # 6 population slots, 2 BC slots
+    assert isinstance(spec.policy, PoolPolicy) and desc["bc"] == 2
+    assert np.asarray(params.seats)[-2:].tolist() == [-1, -1]
+    assert np.bincount(np.asarray(params.params.which)).tolist() == [6, 2]  # 6 population slots, 2 BC slots
 
 
 def test_sharpening_raises_the_weights_for_mix_by_default_and_leaves_the_papers_rule_raw():

@@ -437,25 +437,35 @@ def test_fixed_partner_seats_put_each_partner_in_its_seat(tiny_run):
     (-1) gets both seats; bad seat tuples are refused."""
     cfg, _, result = tiny_run
     pop = jax.tree.map(lambda *x: jnp.stack(x), *[result.checkpoints[k] for k in sorted(result.checkpoints)])
+    from jaxcook.rl.ppo import make_trainer, seated
+
     seats = (0, 1, -1, 0)
-    partner = PartnerSpec.of_network(result.network, cfg.obs, 4, seats=seats)
-    init, chunk, _ = make_train(ppo_config(**{**TINY_CFG, "total_env_steps": 8 * 100 * 2}), partner)
-    ts = jax.jit(init)(jax.random.PRNGKey(3))
-    run = jax.jit(chunk, static_argnums=1)
+    partner = PartnerSpec.of_network(result.network, cfg.obs, 4, seated=True)
+    trainer = make_trainer(ppo_config(**{**TINY_CFG, "total_env_steps": 8 * 100 * 2}), partner)
+    collect = jax.jit(trainer.collect)
+    ts = jax.jit(trainer.init)(jax.random.PRNGKey(3))
     drawn = set()
-    for _ in range(3):  # each update ends every game: a new partner and seat per env each time
-        slot = np.asarray(ts.partner_perm)[np.arange(8) // 2]
+    for _ in range(3):  # each rollout is one whole game: at its end a new partner and seat per env
+        ts, _ = collect(ts, seated(pop, seats))
+        slot = np.asarray(ts.partner_perm)[np.arange(8) // 2]  # each env's next partner, and the learner's seat
         for env, s in enumerate(slot):
             if seats[s] >= 0:
                 assert int(ts.seat[env]) == 1 - seats[s], (env, s)
             else:
                 drawn.add(int(ts.seat[env]))
-        ts, _, _ = run(ts, 1, pop)
     assert drawn <= {0, 1}
+    # a run's first games take their seats when its first rollout starts (init draws them)
+    ts0 = jax.jit(trainer.init)(jax.random.PRNGKey(4))
+    first = jax.jit(lambda t, p: trainer.collect(t, p)[1][0].obs[0])(ts0, seated(pop, seats))
+    slot0 = np.asarray(ts0.partner_perm)[np.arange(8) // 2]
+    obs0 = np.asarray(ts0.obs)  # [8, 2, 96]: both seats' first observations
+    for env, s in enumerate(slot0):
+        if seats[s] >= 0:
+            np.testing.assert_array_equal(np.asarray(first[env]), obs0[env, 1 - seats[s]])
     with pytest.raises(ValueError, match="seats gives each of the 4 partners"):
-        PartnerSpec.of_network(result.network, cfg.obs, 4, seats=(0, 1))
+        seated(pop, (0, 1))
     with pytest.raises(ValueError, match="seats gives each"):
-        PartnerSpec.of_network(result.network, cfg.obs, 2, seats=(0, 2))
+        seated(jax.tree.map(lambda x: x[:2], pop), (0, 2))
 
 
 def test_pool_policy_slots_play_their_own_policy_on_their_own_observation():

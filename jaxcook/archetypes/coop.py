@@ -26,7 +26,7 @@ from jaxcook.env import make_params
 from jaxcook.human.bc import load_bc
 from jaxcook.io.checkpoints import read_metadata
 from jaxcook.io.tables import load_table
-from jaxcook.rl.ppo import PartnerSpec
+from jaxcook.rl.ppo import PartnerSpec, seated
 from jaxcook.rl.runs import train_population
 from jaxcook.solvers.simplex import simplex_lstsq, simplex_projector
 
@@ -163,13 +163,13 @@ def _pool(pop_net, pop_obs: str, pop_params, bc, member_probs: np.ndarray, bc_sh
     desc = {"slots": int(slots), "members": counts.tolist(), "bc": int(is_bc.sum()),
             "fixed_seats": int(sum(x >= 0 for x in seats))}
     if not is_bc.any():  # the population only: one network, its members repeated over the slots
-        spec = PartnerSpec.of_network(pop_net, pop_obs, slots, seats=seats)
-        return spec, jax.tree.map(lambda x: jnp.asarray(x)[jnp.asarray(member)], pop_params), desc
+        spec = PartnerSpec.of_network(pop_net, pop_obs, slots, seated=True)
+        return spec, seated(jax.tree.map(lambda x: jnp.asarray(x)[jnp.asarray(member)], pop_params), seats), desc
     bc_net, bc_params, bc_obs = bc
     policy = PoolPolicy((NetworkPolicy(pop_net, pop_obs), BCPolicy(bc_net, obs=bc_obs)))
     slot_list = [(1, 0) if b else (0, int(i)) for b, i in zip(is_bc, member)]
     params = pool_slots([pop_params, jax.tree.map(lambda x: jnp.asarray(x)[None], bc_params)], slot_list)
-    return PartnerSpec(policy=policy, size=slots, seats=seats), params, desc
+    return PartnerSpec(policy=policy, size=slots, seated=True), seated(params, seats), desc
 
 
 def human_point(env_params, generalist, generalist_params, bc, key, games: int, horizon: int) -> np.ndarray:

@@ -190,18 +190,33 @@ class PartnerSpec:
 
     policy: Any
     size: int
-    # the partner's seat in each slot (0 or 1; -1: drawn per episode, as for every slot when empty): a partner
-    # whose play depends on its seat (a role it took in self-play) is met in the seat it plays that role in
-    seats: tuple[int, ...] = ()
-
-    def __post_init__(self):
-        if self.seats and (len(self.seats) != self.size or any(s not in (-1, 0, 1) for s in self.seats)):
-            raise ValueError(f"seats gives each of the {self.size} partners a seat in {{-1, 0, 1}}, got {self.seats}")
+    # the partner params are :class:`Seated` (the policy's params and each slot's seat): a partner whose play
+    # depends on its seat (a role it took in self-play) is met in the seat it plays that role in. The seats are
+    # data, so pools that differ only in them share one compiled program
+    seated: bool = False
 
     @classmethod
-    def of_network(cls, network, obs: str, size: int, seats: tuple[int, ...] = ()) -> PartnerSpec:
+    def of_network(cls, network, obs: str, size: int, seated: bool = False) -> PartnerSpec:
         """A population of one network reading ``obs`` (e.g. self-play checkpoints), sampled each step."""
-        return cls(policy=NetworkPolicy(network, obs), size=size, seats=tuple(seats))
+        return cls(policy=NetworkPolicy(network, obs), size=size, seated=seated)
+
+
+@struct.dataclass
+class Seated:
+    """A seated partner population's params (:attr:`PartnerSpec.seated`): build with :func:`seated`."""
+
+    params: Any  # the policy's params, stacked over the slots
+    seats: jax.Array  # int32 [size]: the partner's seat in each slot (0 or 1; -1: drawn per episode)
+
+
+def seated(params, seats) -> Seated:
+    """:class:`Seated` partner params, the seats checked: one per slot (the params' leading axis), each 0, 1 or -1."""
+    seats = [int(x) for x in seats]
+    leaves = jax.tree.leaves(params)
+    size = leaves[0].shape[0] if leaves else len(seats)
+    if len(seats) != size or any(x not in (-1, 0, 1) for x in seats):
+        raise ValueError(f"seats gives each of the {size} partners a seat in {{-1, 0, 1}}, got {tuple(seats)}")
+    return Seated(params=params, seats=jnp.asarray(seats, jnp.int32))
 
 
 class Transition(NamedTuple):
@@ -376,7 +391,6 @@ def make_trainer(config: PPOConfig, partner: PartnerSpec | None = None) -> Train
         else:
             seat = jax.random.randint(k_seat, (n,), 0, 2, dtype=jnp.int32)
             perm = _permutation(k_perm, partner.size)
-            seat = slot_seats(seat, perm)
             pcarry = policy.init_carry(n)
         self_partner = jnp.full((n,), mix and partner is not None)
         # the favoured event by seed (seed_keys' threefry key of seed s ends in s: seeds in a row favour each event in
@@ -387,11 +401,17 @@ def make_trainer(config: PPOConfig, partner: PartnerSpec | None = None) -> Train
                           self_partner=self_partner, last_return=jnp.zeros((n,), jnp.float32),
                           event_weights=weights)
 
-    def slot_seats(seat, perm):
-        """The learner's seats with the partner slots' fixed seats applied (``partner.seats``; as drawn else)."""
-        if partner is None or not partner.seats:
+    def unseat(partner_params):
+        """(the partner policy's params, each slot's seat or None)."""
+        if partner is not None and partner.seated:
+            return partner_params.params, partner_params.seats
+        return partner_params, None
+
+    def slot_seats(seat, perm, seats):
+        """The learner's seats with the partner slots' fixed seats applied (a seated pool; as drawn else)."""
+        if seats is None:
             return seat
-        fixed = jnp.asarray(partner.seats, jnp.int32)[perm[jnp.arange(n) // g]]  # each env's partner's seat
+        fixed = seats[perm[jnp.arange(n) // g]]  # each env's partner's seat
         return jnp.where(fixed >= 0, 1 - fixed, seat).astype(jnp.int32)
 
     def learner_view(obs, seat):
@@ -418,6 +438,10 @@ def make_trainer(config: PPOConfig, partner: PartnerSpec | None = None) -> Train
         return actions.reshape(n), jax.tree.map(lambda x: x.reshape((n,) + x.shape[2:]), pcarry)
 
     def rollout(ts: TrainState, partner_params):
+        partner_params, seats = unseat(partner_params)
+        if seats is not None:  # games at their first step (the run's first, or one after the horizon) take their seats
+            ts = ts.replace(seat=jnp.where(ts.env_state.time == 0, slot_seats(ts.seat, ts.partner_perm, seats),
+                                           ts.seat))
         f = shaping_factor(ts.update * config.steps_per_update, config.shaping_horizon)
         p_self = self_play_chance(ts.update * config.steps_per_update, config.self_play_mix)
         if sequential:  # the whole batch plays this update's partner
@@ -469,7 +493,7 @@ def make_trainer(config: PPOConfig, partner: PartnerSpec | None = None) -> Train
             if not self_play:  # a new episode: a new partner per group and a new seat per env
                 if not sequential:
                     perm = jnp.where(jnp.any(done), _permutation(k_perm, partner.size), perm)
-                new_seat = slot_seats(jax.random.randint(k_seat, (n,), 0, 2, dtype=jnp.int32), perm)
+                new_seat = slot_seats(jax.random.randint(k_seat, (n,), 0, 2, dtype=jnp.int32), perm, seats)
                 seat = jnp.where(done, new_seat, seat)
                 pcarry = policy.reset(pcarry, done)
                 if mix:
