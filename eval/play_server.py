@@ -23,13 +23,11 @@ import secrets
 import sys
 from pathlib import Path
 
-import uvicorn
-
 from jaxcook.io.cli import OneLineParser, batch_sizes, nonnegative_int, positive_float, run_script
-from jaxcook.web.app import LOOPBACK_NAMES, create_app, is_loopback
+from jaxcook.web.app import LOOPBACK_NAMES, create_app, is_loopback, serve
 from jaxcook.web.games import DEFAULT_BUCKETS, DEFAULT_TICK_HZ, DISCONNECT_POLICIES, GameConfig
 from jaxcook.web.partners import load_partner
-from jaxcook.web.server import ServerConfig
+from jaxcook.web.server import ServerConfig, check_public_origin
 
 
 def parser() -> argparse.ArgumentParser:
@@ -41,6 +39,10 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--host", default="127.0.0.1", help="address to bind (default: %(default)s; anything else "
                    "exposes the server to the network: an explicit choice)")
     p.add_argument("--port", type=nonnegative_int, default=8000, help="port (default: %(default)s)")
+    p.add_argument("--public-origin", action="append", default=[], metavar="URL",
+                   help="the origin the page is served under to the internet (e.g. https://play.example.org, "
+                        "behind a TLS proxy): its host passes the Host check, its pages the cross-site check "
+                        "(repeat for several)")
     p.add_argument("--db", default="runs/play/games.sqlite", help="SQLite database (default: %(default)s)")
     p.add_argument("--tick-hz", type=positive_float, default=DEFAULT_TICK_HZ,
                    help="steps per second (default: %(default)s, the 2019 trials' rate)")
@@ -67,6 +69,7 @@ def parser() -> argparse.ArgumentParser:
 def main(argv=None):
     a = parser().parse_args(argv)
     logging.basicConfig(level=a.log_level.upper(), format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    origins = tuple(check_public_origin(o) for o in a.public_origin)
     specs = a.partner or ["scripted", "random"]
     partners = []
     for spec in specs:
@@ -88,7 +91,8 @@ def main(argv=None):
     game = GameConfig(layout=layouts[0], steps=steps, tick_hz=a.tick_hz, countdown_s=a.countdown,
                       on_disconnect=a.on_disconnect, grace_s=a.grace)
     config = ServerConfig(db=Path(a.db), admin_token=token, partners=tuple(partners), layouts=tuple(layouts),
-                          game=game, buckets=a.buckets, human_seat=a.human_seat, seed=a.seed)
+                          game=game, buckets=a.buckets, human_seat=a.human_seat, seed=a.seed,
+                          public_origins=origins)
     loopback = is_loopback(a.host)
     app = create_app(config, allowed_hosts=LOOPBACK_NAMES if loopback else None)
     host = f"[{a.host}]" if ":" in a.host and not a.host.startswith("[") else a.host
@@ -100,8 +104,8 @@ def main(argv=None):
     if not a.admin_token_file and not os.environ.get("JAXCOOK_ADMIN_TOKEN"):
         print(f"admin (games, replays), one-time sign-in URL: {url}/admin?token={token}", flush=True)
     app.state.server.log = lambda msg: print(msg, flush=True)
-    uvicorn.run(app, host=a.host.strip("[]"), port=a.port, ws=a.ws, ws_max_size=4096, log_level="warning",
-                lifespan="on", timeout_graceful_shutdown=3)
+    serve(app, host=a.host.strip("[]"), port=a.port, ws=a.ws, ws_max_size=4096, log_level="warning",
+          lifespan="on", timeout_graceful_shutdown=3)
 
 
 if __name__ == "__main__":

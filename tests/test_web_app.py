@@ -34,6 +34,7 @@ with warnings.catch_warnings():
     from starlette.testclient import TestClient
 
 pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
+JSON = {"content-type": "application/json"}
 FIELDS = ("pos", "dir", "held", "held_soup", "obj", "soup_onions", "soup_tomatoes", "soup_tick")
 
 
@@ -258,7 +259,7 @@ def test_play_requests_never_reach_a_file_or_a_checkpoint_load(client, monkeypat
                          ({"partner": "ppo", "token": "../" * 8}, 400)]:
         r = client.post("/api/play", json=body)
         assert r.status_code == status and "error" in r.json(), (body, r.text)
-    assert client.post("/api/play", content=b"{" * 3000).status_code == 413
+    assert client.post("/api/play", content=b"{" * 3000, headers=JSON).status_code == 413
     assert client.post("/api/play", json={"partner": "ppo"}).status_code == 200  # by name, from the menu
     assert client.post("/api/play", json={"partner": "ppo", "layout": "counter_circuit"}).status_code == 400
 
@@ -387,7 +388,7 @@ def test_every_asset_ships_in_the_package_with_no_outside_url():
     assert {"index.html", "flow.js", "connection.js", "input.js", "draw.js", "replay.js", "replay.html",
             "style.css", "admin.html", "admin.js"} <= set(files)
     for p in STATIC.iterdir():
-        text = p.read_text()
+        text = p.read_text().replace('xmlns="http://www.w3.org/2000/svg"', "")  # a namespace's name, never fetched
         assert not re.search(r"https?://", text), f"{p.name} refers to another origin"
         assert "<script>" not in text and "onclick=" not in text, f"{p.name} has inline script"
         imports = re.findall(r'from "([^"]+)"', text)
@@ -428,3 +429,90 @@ def test_a_slow_client_only_skips_frames():
         return list(conn.queue)
 
     assert asyncio.run(fill()) == [(True, "state 999"), (False, "over"), (True, "state final")]
+
+
+def _games(db) -> int:
+    con = open_readonly(db)
+    try:
+        return con.execute("SELECT COUNT(*) FROM games").fetchone()[0]
+    finally:
+        con.close()
+
+
+def test_cross_site_requests_are_refused_and_create_nothing(client):
+    """A page on another site can make a visitor's browser POST (text/plain needs no CORS preflight) or open a
+    websocket: refused by Origin, or by Sec-Fetch-Site when no Origin came, and a JSON endpoint takes JSON only."""
+    body = json.dumps({"partner": "random"})
+    refused = [
+        ({"origin": "http://evil.example", "content-type": "text/plain"}, 403, "cross-site request refused"),
+        ({"origin": "http://evil.example", "content-type": "application/json"}, 403, "evil.example"),
+        ({"origin": "null", "content-type": "application/json"}, 403, "cross-site"),  # a sandboxed frame
+        ({"origin": "http://testserver.evil.example", "content-type": "application/json"}, 403, "cross-site"),
+        ({"origin": "https://testserver:8443", "content-type": "application/json"}, 403, "cross-site"),
+        ({"sec-fetch-site": "cross-site", "content-type": "application/json"}, 403, "Sec-Fetch-Site: cross-site"),
+        ({"sec-fetch-site": "same-site", "content-type": "application/json"}, 403, "Sec-Fetch-Site: same-site"),
+        ({"content-type": "text/plain"}, 415, "expected a JSON body"),
+        ({"content-type": "application/x-www-form-urlencoded"}, 415, "expected a JSON body"),
+        ({"content-type": "multipart/form-data; boundary=x"}, 415, "expected a JSON body"),
+        ({}, 415, "got 'none'"),
+    ]
+    for headers, status, text in refused:
+        r = client.post("/api/play", content=body, headers=headers)
+        assert r.status_code == status and text in r.json()["error"], (headers, r.status_code, r.text)
+        assert r.headers["x-frame-options"] == "DENY" and "default-src 'self'" in r.headers["content-security-policy"]
+    assert _games(client.cfg.db) == 0  # nothing was created
+    # the page's own requests: same origin (or no Origin, as curl sends), JSON
+    for headers in ({"origin": "http://testserver"}, {"sec-fetch-site": "same-origin"}, {}):
+        headers = headers | {"content-type": "application/json; charset=utf-8"}
+        r = client.post("/api/play", content=body, headers=headers)
+        assert r.status_code == 200, (headers, r.text)
+    assert _games(client.cfg.db) == 3
+    # a websocket opened from another site is refused before the handshake completes
+    token = client.post("/api/play", json={"partner": "random"}).json()["token"]
+    with pytest.raises(WebSocketDisconnect) as e:
+        with client.websocket_connect("/ws", headers={"origin": "http://evil.example"}) as ws:
+            ws.receive_json()
+    assert e.value.code == 1008
+    with client.websocket_connect("/ws", headers={"origin": "http://testserver"}) as ws:
+        hello(ws, token)
+
+
+def test_the_public_origin_passes_the_host_and_origin_checks_and_nothing_else_does(tmp_path):
+    """Behind a TLS proxy the server is told its public name: that Host (and the loopback names the script adds
+    on a loopback bind) is served, any other Host gets 400; the public origin's pages may POST, others may not."""
+    cfg = dataclasses.replace(server_config(tmp_path / "g.sqlite"), public_origins=("https://Study.Example.org/",))
+    assert PlayServer(cfg).config.public_origins == ("https://study.example.org",)  # normalised
+    app = create_app(cfg, allowed_hosts=["127.0.0.1", "localhost"])
+    with TestClient(app, base_url="https://study.example.org") as c:
+        assert c.get("/api/menu").status_code == 200
+        assert c.get("/api/menu", headers={"host": "127.0.0.1:8000"}).status_code == 200
+        for host in ("evil.example", "study.example.org.evil.example", "example.org"):
+            r = c.get("/api/menu", headers={"host": host})
+            assert r.status_code == 400, host
+            # the refusal carries the security headers too
+            assert r.headers["x-frame-options"] == "DENY" and r.headers["x-content-type-options"] == "nosniff"
+            assert "default-src 'self'" in r.headers["content-security-policy"]
+        ok = c.post("/api/play", json={"partner": "random"}, headers={"origin": "https://study.example.org"})
+        assert ok.status_code == 200, ok.text
+        # the proxy talks to the server on loopback with the public Host: the page's Origin is the public one
+        ok = c.post("/api/play", json={"partner": "random"},
+                    headers={"origin": "https://study.example.org", "host": "127.0.0.1:8000"})
+        assert ok.status_code == 200, ok.text
+        for origin in ("http://study.example.org", "https://study.example.org:444", "https://evil.example"):
+            r = c.post("/api/play", json={"partner": "random"}, headers={"origin": origin})
+            assert r.status_code == 403, origin
+    assert _games(cfg.db) == 2
+    for bad in ("study.example.org", "ftp://study.example.org", "https://study.example.org/study", "https://"):
+        with pytest.raises(ValueError, match="expected scheme://host"):
+            PlayServer(dataclasses.replace(cfg, public_origins=(bad,)))
+
+
+def test_every_response_carries_the_security_headers_and_the_favicon_is_served(client):
+    for r in (client.get("/"), client.get("/nowhere"), client.post("/api/menu", json={}),
+              client.get("/api/admin/games"), client.get("/static/flow.js"), client.get("/favicon.ico")):
+        assert r.headers["x-frame-options"] == "DENY" and r.headers["referrer-policy"] == "no-referrer", r.url
+    icon = client.get("/favicon.ico")
+    assert icon.status_code == 200 and icon.headers["content-type"].startswith("image/svg+xml")
+    assert icon.text.startswith("<svg") and "</svg>" in icon.text
+    for page in STATIC.glob("*.html"):  # every page names it (no 404 per page load)
+        assert '<link rel="icon" href="/favicon.ico"' in page.read_text(), page.name

@@ -1,12 +1,16 @@
 """The page in a real browser: Debian's chromium driven by Playwright (``executable_path``; never
 ``playwright install``), against a real uvicorn server in this process. The page loads and draws the layout;
 keys move the chef; a scripted player at the keyboard cooks and serves a soup with an AI partner, and its
-recorded game exports to the 2019 format and replays with no mismatch; two browsers play a human-human game.
+recorded game exports to the 2019 format and replays with no mismatch; two browsers play a human-human game;
+the page recovers by itself when its server process is killed and started again; a flooding client gets a real
+1008 close frame; Ctrl-C tells every player (the page, a websocket client) that the game ended before the 1012.
 """
 
 from __future__ import annotations
 
 import json
+import signal
+import sqlite3
 import time
 from pathlib import Path
 
@@ -14,7 +18,10 @@ import jax
 import numpy as np
 import pytest
 from test_web_app import replay_mismatches
-from test_web_helpers import LAYOUT, live_server, server_config, wait_until
+from test_web_helpers import LAYOUT, free_port, live_server, server_config, wait_until
+from test_web_process import _get, start_server, stop_server
+from websockets.exceptions import ConnectionClosed
+from websockets.sync.client import connect
 
 from jaxcook.agents.scripted import greedy_action
 from jaxcook.env import make_params, transition
@@ -212,3 +219,79 @@ def test_two_browsers_play_a_human_human_game(browser, site):
     g = read_game(db, gid)
     assert Action.EAST in g.actions[:, 0].tolist() and Action.SOUTH in g.actions[:, 1].tolist()
     assert json.loads(g.states[0])["p"][0][:2] == [1, 2]
+
+
+def _overlay(page) -> tuple[str, str, bool]:
+    return page.evaluate("() => [document.getElementById('overlay-title').textContent, document.getElementById("
+                         "'overlay-text').textContent, !document.getElementById('overlay-actions').hidden]")
+
+
+def _flood(port: int) -> None:
+    """A client floods its game: the refusals it earned, then a real close frame with 1008 (a dropped socket,
+    1006, is what a browser reads as a network drop and reconnects after)."""
+    play = _get(f"http://127.0.0.1:{port}/api/play", json.dumps({"partner": "random"}).encode())
+    with connect(f"ws://127.0.0.1:{port}/ws") as ws:
+        ws.send(json.dumps({"type": "hello", "token": play["token"]}))
+        assert json.loads(ws.recv(timeout=10))["type"] == "welcome"
+        for _ in range(300):
+            ws.send('{"type":"key","action":2}')
+        errors = []
+        with pytest.raises(ConnectionClosed) as closed:
+            while True:
+                m = json.loads(ws.recv(timeout=10))
+                if m["type"] == "error":
+                    errors.append(m["code"])
+    assert closed.value.rcvd is not None, "closed without a close frame (1006)"
+    assert closed.value.rcvd.code == 1008 and "too many refused messages" in closed.value.rcvd.reason
+    assert errors[:3] == ["rate_limited"] * 3
+
+
+def test_the_page_recovers_by_itself_when_the_server_is_killed_and_started_again(browser, tmp_path):
+    """SIGKILL mid-game, then a new server on the same port and database: the page stops reconnecting by itself
+    (the new server does not know the old game's token), says the game ended, and its *Play again* works the
+    first time. A flood is closed with 1008. Ctrl-C then ends the games with the final "over" (committed first)
+    before the 1012 close frame: the page says why, and so does a websocket client's last message."""
+    port, db = free_port(), tmp_path / "games.sqlite"
+    args = ("--tick-hz", "30", "--seconds", "60", "--countdown", "0.2", "--grace", "30")
+    proc, url = start_server(port, db, *args)
+    page = None
+    try:
+        page = open_page(browser, url, "partner=random&autostart=1")
+        first = wait_status(page, "playing")["game"]
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=10)
+        wait_status(page, "reconnecting", timeout=10)
+        proc, _ = start_server(port, db, *args)
+        wait_status(page, "aborted", timeout=60)  # nobody reloaded
+        title, text, actions = _overlay(page)
+        assert title == "Game ended" and "restarted" in text and actions
+        page.click("#again")
+        v = wait_status(page, "playing", timeout=30)
+        assert v["game"] != first and page.text_content("#menu-error") == ""
+        assert page.errors == []
+        _flood(port)
+        play = _get(f"{url}/api/play", json.dumps({"partner": "random"}).encode())
+        msgs = []
+        with connect(f"ws://127.0.0.1:{port}/ws") as ws:
+            ws.send(json.dumps({"type": "hello", "token": play["token"]}))
+            while not any(m.get("step", 0) >= 5 for m in msgs):
+                msgs.append(json.loads(ws.recv(timeout=10)))
+            proc.send_signal(signal.SIGINT)  # Ctrl-C
+            with pytest.raises(ConnectionClosed) as closed:
+                while True:
+                    msgs.append(json.loads(ws.recv(timeout=10)))
+        assert msgs[-1]["type"] == "over" and (msgs[-1]["status"], msgs[-1]["reason"]) == ("aborted", "server stopped")
+        assert closed.value.rcvd is not None and closed.value.rcvd.code == 1012  # a real close frame, after the over
+        wait_status(page, "aborted", timeout=30)  # the page is told why its game ended
+        title, text, _ = _overlay(page)
+        assert title == "Game ended" and text == "(server stopped)"
+        assert page.evaluate("() => window.jaxcook.over && window.jaxcook.over.reason") == "server stopped"
+        proc.wait(timeout=30)  # it stops by itself (uvicorn passes the interrupt on)
+        con = sqlite3.connect(db)
+        row = con.execute("SELECT status, end_reason, steps FROM games WHERE id = ?", (play["game"],)).fetchone()
+        con.close()
+        assert row[:2] == ("aborted", "server stopped") and row[2] == msgs[-1]["steps"] >= 5
+    finally:
+        if page is not None:
+            page.close()
+        stop_server(proc, signal.SIGKILL)

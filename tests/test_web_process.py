@@ -1,6 +1,7 @@
 """The server as users start it: ``eval/play_server.py`` in a subprocess. Killed with SIGKILL mid-game, it
 keeps every tick committed before the kill (and every state a browser was shown was committed first); bad
-arguments end with one line naming them and exit status 2."""
+arguments end with one line naming them and exit status 2. (``start_server`` is how test_web_browser.py restarts
+the server under an open page, floods it and stops it with Ctrl-C.)"""
 
 from __future__ import annotations
 
@@ -34,6 +35,37 @@ def _up(url: str) -> bool:
         return bool(_get(f"{url}/api/menu"))
     except OSError:
         return False
+
+
+def _env() -> dict:
+    env = dict(os.environ, JAXCOOK_ADMIN_TOKEN="t" * 32, PYTHONUNBUFFERED="1")
+    if os.environ.get("JAXCOOK_TESTS_XLA_CACHE"):  # the session's compile cache: a restart compiles nothing
+        env["JAX_COMPILATION_CACHE_DIR"] = os.environ["JAXCOOK_TESTS_XLA_CACHE"]
+        env["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0.5"
+    return env
+
+
+def start_server(port: int, db: Path, *args: str) -> tuple[subprocess.Popen, str]:
+    """``eval/play_server.py`` with a random partner on ``port``, once it answers: (process, url)."""
+    proc = subprocess.Popen([sys.executable, str(SCRIPT), "--partner", "random", "--port", str(port), "--db", str(db),
+                             "--buckets", "4", *args], cwd=ROOT, env=_env(), stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    url = f"http://127.0.0.1:{port}"
+    wait_until(lambda: _up(url) or proc.poll() is not None, timeout=120, what="the server", every=0.2)
+    if proc.poll() is not None:
+        raise AssertionError(f"the play server exited: {proc.stdout.read()}")
+    return proc, url
+
+
+def stop_server(proc: subprocess.Popen, sig=signal.SIGINT) -> int:
+    if proc.poll() is None:
+        proc.send_signal(sig)
+        try:
+            proc.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    return proc.returncode
 
 
 def test_a_server_killed_with_sigkill_keeps_every_committed_tick(tmp_path):
@@ -97,3 +129,4 @@ def test_the_server_binds_loopback_unless_told():
     assert a.host == "127.0.0.1" and a.tick_hz == 6.67 and a.on_disconnect == "pause"
     assert is_loopback("127.0.0.1") and is_loopback("::1") and is_loopback("localhost")
     assert not is_loopback("0.0.0.0") and not is_loopback("192.168.1.4")
+

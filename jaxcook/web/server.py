@@ -33,6 +33,7 @@ import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
+from urllib.parse import urlsplit
 
 import numpy as np
 
@@ -49,6 +50,34 @@ LIVE = ("waiting", "countdown", "playing", "paused")
 HELLO_TIMEOUT_S = 10.0
 #: a connection whose unsent messages pile up past this is too slow: it is closed (it can reconnect)
 MAX_QUEUED = 256
+
+
+_DEFAULT_PORTS = {"http": 80, "https": 443}
+
+
+def origin_of(url: str) -> tuple[str, str, int] | None:
+    """``(scheme, host, port)`` of an origin or URL (``https://Study.Example.org`` -> ``("https",
+    "study.example.org", 443)``); None for an opaque origin (``null``) or anything that is no http(s) origin."""
+    try:
+        parts = urlsplit(url.strip())
+        port = parts.port
+    except ValueError:
+        return None
+    if parts.scheme not in ("http", "https") or not parts.hostname:
+        return None
+    return parts.scheme, parts.hostname.lower(), port or _DEFAULT_PORTS[parts.scheme]
+
+
+def check_public_origin(url: str) -> str:
+    """A public origin as the server is told it (``https://study.example.org``, an optional port, no path),
+    normalised; ``ValueError`` naming the problem otherwise."""
+    o = origin_of(url) if isinstance(url, str) else None
+    parts = urlsplit(url) if o is not None else None
+    if o is None or parts.path not in ("", "/") or parts.query or parts.fragment or parts.username:
+        raise ValueError(f"public origin {url!r}: expected scheme://host[:port] (http or https, no path), e.g. "
+                         "https://study.example.org")
+    scheme, host, port = o
+    return f"{scheme}://{host}" + ("" if port == _DEFAULT_PORTS[scheme] else f":{port}")
 
 
 class PlayError(ValueError):
@@ -80,6 +109,9 @@ class ServerConfig:
     # the collector's full passes (hundreds of ms with 1,000 connections) run only between ticks, every
     # full_gc_s seconds, instead of whenever CPython's heuristics fire; None leaves the collector alone
     full_gc_s: float | None = 60.0
+    #: the origins the site is served under to the internet (``https://study.example.org``, behind a TLS proxy
+    #: or with uvicorn's TLS): their host names pass the Host check and they pass the cross-site check
+    public_origins: tuple[str, ...] = ()
 
     def validate(self) -> ServerConfig:
         if not isinstance(self.admin_token, str) or len(self.admin_token) < 16:
@@ -90,7 +122,9 @@ class ServerConfig:
             raise ValueError("key_rate must be > 0 and key_burst >= 1")
         if self.full_gc_s is not None and not self.full_gc_s > 0:
             raise ValueError("full_gc_s must be > 0 seconds, or None")
-        return self
+        if isinstance(self.public_origins, str):
+            raise ValueError("public_origins must be a sequence of origins, not one string")
+        return dataclasses.replace(self, public_origins=tuple(check_public_origin(o) for o in self.public_origins))
 
 
 @dataclasses.dataclass
@@ -194,6 +228,9 @@ class Connection:
         self.refilled = time.monotonic()
         self.rejected: collections.Counter = collections.Counter()
         self.received = 0
+        #: (code, reason) once the server decided to close this connection from its receive side: the handler
+        #: stops reading, sends what is queued (the refusals) and then a real close frame
+        self.closing: tuple[int, str] | None = None
 
     def push(self, text: str, state: bool = False) -> None:
         """Queue a message; a state replaces an unsent state at the end of the queue (latest wins)."""
@@ -420,6 +457,9 @@ class PlayServer:
         self.end_hooks: list[Callable[[GameResult], Any]] = []
         #: coroutines run at the end of :meth:`start` (the database is open): how a study loads its state
         self.start_hooks: list[Callable[[], Any]] = []
+        #: called first when the server stops (a study stops its own background tasks)
+        self.stop_hooks: list[Callable[[], Any]] = []
+        self._games_ended = False
         self.recovered: list[int] = []  # games a killed predecessor left live, marked aborted at start
         self.messages_in = 0
         self.messages_out = 0
@@ -459,8 +499,14 @@ class PlayServer:
                 await r
         self.log(f"ready: {len(self.partners)} partner(s), layouts {list(self.layouts)}")
 
-    async def stop(self) -> None:
-        """Stop ticking; games still live end as aborted ("server stopped"); close the database."""
+    async def end_games(self, reason: str = "server stopped", code: int = 1012) -> None:
+        """Stop ticking and end every live game as aborted (``reason``): committed first, then each player is
+        sent the final "over", then closed with ``code`` (1012: the service restarts; come back later). Run
+        once, before uvicorn closes the connections (:class:`jaxcook.web.app.GracefulServer`), or by
+        :meth:`stop`."""
+        if self._games_ended:
+            return
+        self._games_ended = True
         for tl in self.loops.values():
             if tl.task is not None:
                 tl.task.cancel()
@@ -471,20 +517,33 @@ class PlayServer:
                 except (asyncio.CancelledError, Exception):
                     pass
         wall = time.time()
-        ended = []
+        ended, finished = [], []
         for g in list(self.games.values()):
             if g.status in LIVE:
-                g.status, g.reason = "aborted", "server stopped"
+                g.status, g.reason = "aborted", reason
+                finished.append(g)
                 if g.config.record:
                     ended.append((g.status, wall, g.step, g.score, g.reason, g.state_text or None, g.id))
-                g.broadcast(json.dumps({"type": "over", "status": g.status, "reason": g.reason, "score": g.score,
-                                        "steps": g.step, "game": g.id, "recorded": g.config.record}))
-                for c in g.conns:
-                    if c is not None:
-                        await c.close(1001, "server stopped")
+        if ended and self.recorder is not None:
+            await self.recorder.write_tick((), ended)
+        for g in finished:
+            g.broadcast(json.dumps({"type": "over", "status": g.status, "reason": g.reason, "score": g.score,
+                                    "steps": g.step, "game": g.id, "recorded": g.config.record}))
+        await asyncio.gather(*(c.close(code, reason) for g in finished for c in g.conns if c is not None),
+                             return_exceptions=True)
+
+    async def stop(self) -> None:
+        """Run the stop hooks, end the games still live (:meth:`end_games`, "server stopped"), close the
+        database."""
+        for hook in self.stop_hooks:
+            try:
+                r = hook()
+                if inspect.isawaitable(r):
+                    await r
+            except Exception:
+                log.exception("a stop hook failed")
+        await self.end_games()
         if self.recorder is not None:
-            if ended:
-                await self.recorder.write_tick((), ended)
             self.recorder.close()
         self.executor.shutdown(wait=False)
         if self._gc_timer in gc.callbacks:
@@ -721,9 +780,8 @@ class PlayServer:
             self.recorder.log_event("rejected", f"{code} #{n}: {message}", gid, pid)
         if n <= 3:
             conn.send_json({"type": "error", "code": code, "message": message})
-        if total > self.config.max_rejected:
-            conn.closed = True
-            asyncio.ensure_future(conn._close(1008, f"too many refused messages ({code})"))
+        if total > self.config.max_rejected and conn.closing is None:
+            conn.closing = (1008, f"too many refused messages ({code})")
 
     def on_message(self, conn: Connection, text: str | bytes) -> None:
         self.messages_in += 1
@@ -781,6 +839,9 @@ class PlayServer:
                 if m.get("type") == "websocket.disconnect":
                     break
                 self.on_message(conn, m.get("text") if m.get("text") is not None else m.get("bytes", b""))
+                if conn.closing is not None:  # flooding or misbehaving: a real 1008 frame, not a dropped socket
+                    await conn.close(*conn.closing)
+                    break
                 if conn.closed:
                     break
         except Exception as e:  # a broken socket is the client's problem, never the server's

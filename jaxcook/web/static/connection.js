@@ -1,8 +1,12 @@
 // The websocket to the server: hello with the session token, then keys out and game messages in.
 // A dropped connection is retried (with backoff) while the game may still be resumed; the server pauses or
-// ends the game as it is configured, and a reconnect within its grace period resumes it.
+// ends the game as it is configured, and a reconnect within its grace period resumes it. A final close
+// (the server no longer knows the token or its game, e.g. after a restart; or it closed the connection on
+// purpose) ends the retries, and onClose says why (`gone`: the game cannot be resumed).
 
 const FINAL_CODES = new Set([1008, 4400, 4401, 4404, 4408, 4409]);
+// the session or its game is gone (the server restarted, or the game ended meanwhile)
+export const GONE_CODES = new Set([4401, 4404]);
 
 export class GameConnection {
   constructor(token, { onMessage, onState, onClose } = {}) {
@@ -51,7 +55,7 @@ export class GameConnection {
     ws.onclose = (ev) => {
       if (this.ws !== ws) return;
       const final = this.finished || FINAL_CODES.has(ev.code);
-      this.onClose({ code: ev.code, reason: ev.reason, final });
+      this.onClose({ code: ev.code, reason: ev.reason, final, gone: !this.finished && GONE_CODES.has(ev.code) });
       if (!final) {
         const delay = Math.min(5000, 250 * 2 ** this.retries++);
         setTimeout(() => { if (!this.finished) this.open(); }, delay);
@@ -84,7 +88,8 @@ export class GameConnection {
   }
 }
 
-// POST /api/play: start a game with a partner from the menu (or "human": the lobby)
+// POST /api/play: start a game with a partner from the menu (or "human": the lobby). A token the server no
+// longer knows (it restarted) is dropped and the request made once more without it: a new session.
 export async function requestGame(partner, layout, token = null) {
   const body = { partner };
   if (layout) body.layout = layout;
@@ -92,7 +97,9 @@ export async function requestGame(partner, layout, token = null) {
   const r = await fetch("/api/play", {
     method: "POST", headers: { "content-type": "application/json" }, body: JSON.stringify(body),
   });
-  const data = await r.json();
+  let data = {};
+  try { data = await r.json(); } catch { /* not JSON */ }
+  if (r.status === 401 && token) return requestGame(partner, layout, null);
   if (!r.ok) throw new Error(data.error || `HTTP ${r.status}`);
   return data;
 }

@@ -29,7 +29,8 @@ async function start(partner, layout) {
 async function main() {
   const [menu, palette] = await Promise.all([fetch("/api/menu").then((r) => r.json()),
     fetch("/api/palette").then((r) => r.json())]);
-  game = new GameView(page, palette);
+  // the server no longer knows the session (it restarted): forget it; "Play again" starts a new one
+  game = new GameView(page, palette, { onGone: () => sessionStorage.removeItem("jaxcook-token") });
   const ps = $("partner");
   for (const p of menu.partners) ps.add(new Option(`${p.name}: ${p.description}`, p.name));
   ps.add(new Option("another person (the lobby pairs you)", "human"));

@@ -27,11 +27,13 @@ export function newView(extra = {}) {
 }
 
 export class GameView {
-  // palette: GET /api/palette; onOver(msg) after the overlay shows the result; statusText: page overrides
-  constructor(view, palette, { onOver = () => {}, statusText = {}, showReplay = true } = {}) {
+  // palette: GET /api/palette; onOver(msg) after the overlay shows the result; onGone({code, reason}) when the
+  // server no longer has the game (after a restart: the page moves on by itself); statusText: page overrides
+  constructor(view, palette, { onOver = () => {}, onGone = () => {}, statusText = {}, showReplay = true } = {}) {
     this.view = view;
     this.palette = palette;
     this.onOverHook = onOver;
+    this.onGoneHook = onGone;
     this.statusText = { ...STATUS_TEXT, ...statusText };
     this.showReplay = showReplay;
     this.renderer = null;
@@ -152,8 +154,20 @@ export class GameView {
         else if (msg.type === "over") this.onOver(msg);
         else if (msg.type === "error") v.error = msg;
       },
-      onClose: ({ final }) => {
-        if (!final && v.status !== "over") this.setStatus("reconnecting", "Reconnecting", "The connection dropped.");
+      onClose: ({ code, final, gone }) => {
+        if (v.status === "over" || v.status === "aborted") return;
+        if (!final) {
+          this.setStatus("reconnecting", "Reconnecting", "The connection dropped.");
+        } else if (gone) {  // e.g. the server restarted: this game cannot come back
+          clearInterval(this.countdownTimer);
+          v.connection = null;
+          this.setStatus("aborted", "Game ended", "The server was restarted and this game could not be resumed.");
+          this.onGoneHook({ code });
+        } else {
+          clearInterval(this.countdownTimer);
+          this.setStatus("aborted", "Game ended", code === 4409 ? "This game was opened in another tab."
+            : "The server closed the connection.");
+        }
       },
     });
     v.connection = conn;
