@@ -22,15 +22,13 @@ import os
 import sys
 from pathlib import Path
 
-import uvicorn
-
 from jaxcook.io.cli import OneLineParser, batch_sizes, nonnegative_int, positive_float, run_script
 from jaxcook.study.app import create_study_app
 from jaxcook.study.config import load_study
 from jaxcook.study.flow import study_partners
-from jaxcook.web.app import LOOPBACK_NAMES, is_loopback
+from jaxcook.web.app import LOOPBACK_NAMES, is_loopback, serve
 from jaxcook.web.partners import load_partner
-from jaxcook.web.server import ServerConfig
+from jaxcook.web.server import ServerConfig, check_public_origin
 
 
 def parser() -> argparse.ArgumentParser:
@@ -45,6 +43,10 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--ssl-keyfile", default=None, help="TLS private key (PEM)")
     p.add_argument("--insecure-public", action="store_true",
                    help="allow a non-loopback bind without TLS (a proxy in front terminates TLS)")
+    p.add_argument("--public-origin", action="append", default=[], metavar="URL",
+                   help="the origin participants reach the study at (e.g. https://study.example.org, the TLS "
+                        "proxy's name): its host passes the Host check, its pages the cross-site check (repeat "
+                        "for several; see docs/human_study.md, Deployment)")
     p.add_argument("--countdown", type=positive_float, default=3.0, help="seconds before each game starts")
     p.add_argument("--aa-rule", default="sample", help="the AA agent's rule (default: %(default)s)")
     p.add_argument("--seed", type=nonnegative_int, default=0, help="the partners' random seed")
@@ -92,11 +94,12 @@ def main(argv=None):
     logging.basicConfig(level=a.log_level.upper(), format="%(asctime)s %(name)s %(levelname)s %(message)s")
     token = admin_token(a.admin_token_file)
     tls = check_bind(a.host, a.ssl_certfile, a.ssl_keyfile, a.insecure_public)
+    origins = tuple(check_public_origin(o) for o in a.public_origin)
     study = load_study(a.study)
     partners = study_partners(study, lambda spec, name: load_partner(spec, name=name, aa_rule=a.aa_rule))
     config = ServerConfig(db=Path(a.db), admin_token=token, partners=partners, layouts=(study.game.layout,),
                           open_play=False, human_seat=study.game.human_seat, seed=a.seed,
-                          buckets=a.buckets)
+                          buckets=a.buckets, public_origins=origins)
     loopback = is_loopback(a.host)
     app = create_study_app(study, config, countdown_s=a.countdown,
                            allowed_hosts=LOOPBACK_NAMES if loopback else None)
@@ -104,13 +107,15 @@ def main(argv=None):
     url = f"{'https' if tls else 'http'}://{host}:{a.port}"
     print(f"study {study.name!r}: {len(study.agents)} agents, {study.design().num_rows} order rows, "
           f"{study.game.steps} steps per game on {study.game.layout}; recording to {a.db}", flush=True)
+    if origins:
+        url = origins[0]
     print(f"participants: {url}/study   admin: sign in at {url}/admin?token=<your token>, then {url}/study/admin",
           flush=True)
     if not loopback:
         print(f"note: binding {a.host}", file=sys.stderr)
     app.state.server.log = lambda msg: print(msg, flush=True)
-    uvicorn.run(app, host=a.host.strip("[]"), port=a.port, ws_max_size=4096, log_level="warning",
-                lifespan="on", timeout_graceful_shutdown=3, ssl_certfile=a.ssl_certfile, ssl_keyfile=a.ssl_keyfile)
+    serve(app, host=a.host.strip("[]"), port=a.port, ws_max_size=4096, log_level="warning", lifespan="on",
+          timeout_graceful_shutdown=3, ssl_certfile=a.ssl_certfile, ssl_keyfile=a.ssl_keyfile)
 
 
 if __name__ == "__main__":

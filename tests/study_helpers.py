@@ -28,7 +28,9 @@ _PARTNERS: dict = {}
 
 def study_toml(steps: int = 12, tick_hz: float = 30.0, practice_max: int = 2, practice_min: int = 1,
                interrupted: str = "replay", max_attempts: int = 2, grace: float = 1.0, drop_minutes: float = 30.0,
-               final: bool = True, fourth: str = "random") -> str:
+               final: bool = True, fourth: str = "random", game_extra: str = "", extra: str = "") -> str:
+    """A study file over the web tests' partners; ``game_extra``: more ``[game]`` keys; ``extra``: more TOML at
+    the end (after ``[completion]``: ``[completion.<outcome>]``, ``[recruiting]``, more questions)."""
     s = partner_specs()
     final_q = """
 [[questions.final]]
@@ -61,7 +63,7 @@ tick_hz = {tick_hz}
 interrupted = "{interrupted}"
 max_attempts = {max_attempts}
 grace_seconds = {grace}
-
+{game_extra}
 [practice]
 source = "random"
 label = "Grey partner"
@@ -108,6 +110,7 @@ max_length = 500
 {final_q}
 [completion]
 code = "DONE123"
+{extra}
 """
 
 

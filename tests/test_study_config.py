@@ -13,9 +13,14 @@ import pytest
 
 from jaxcook.study.config import (
     DEFAULT_TICK_HZ,
+    OUTCOME_TEXTS,
+    OUTCOMES,
     AnswerError,
+    AttentionQuestion,
     ChoiceQuestion,
+    Completion,
     LikertQuestion,
+    Recruiting,
     StudyError,
     TextQuestion,
     example_path,
@@ -178,6 +183,35 @@ BAD = [
     ("completion.redirect_url", "ftp://x.org/done", "completion.redirect_url: an http\\(s\\) URL"),
     ("completion.redirect_url", "https://x.org/?pid={pid}", r"completion.redirect_url: unknown placeholder\(s\) "
                                                            r"\['pid'\]"),
+    # the other outcomes, recruiting, the lobby
+    ("completion.finished", {"code": "X"}, "completion.finished: unknown key"),
+    ("completion.screened_out.code", "a b", "completion.screened_out.code: 'a b' is not valid"),
+    ("completion.screened_out.url", "x", r"completion.screened_out.url: unknown key \(known here: code, "),
+    ("completion.timed_out", {"redirect_url": "https://x.org/?cc={code}"}, r"completion.timed_out.redirect_url: uses "
+                                                                           r"\{code\}, but completion.timed_out.code"),
+    ("completion.declined.text", "", "completion.declined.text: must not be empty"),
+    ("completion.no_partner", "NOPARTNER", "completion.no_partner: expected a table"),
+    ("recruiting.id_param", "1pid", r"recruiting.id_param: '1pid' is not valid \(a URL parameter name"),
+    ("recruiting.params", "STUDY_ID", "recruiting.params: expected an array of at most 10"),
+    ("recruiting.params", ["STUDY_ID", "STUDY_ID"], "recruiting.params: names must be distinct"),
+    ("recruiting.params", ["PROLIFIC_PID"], r"recruiting.params\[0\]: 'PROLIFIC_PID' is already recruiting.id_param"),
+    ("recruiting.params", ["a-b"], r"recruiting.params\[0\]: 'a-b' is not a URL parameter name"),
+    ("recruiting.param", ["X"], "recruiting.param: unknown key"),
+    ("game.lobby_timeout_seconds", 0, r"game.lobby_timeout_seconds: must be in \[1, 3600\]"),
+    ("game.on_lobby_timeout", "wait", "game.on_lobby_timeout: 'wait': 'end'"),
+    # an attention check
+    ("questions.final.0.type", "attention", r"questions.final\[0\].answer: required key missing"),
+]
+ATTENTION = {"id": "check", "type": "attention", "text": "Choose B.", "options": ["A", "B"], "answer": "B"}
+BAD += [
+    ("questions.final.0", ATTENTION | {"answer": "C"}, r"questions.final\[0\].answer: 'C' is not one of the options"),
+    ("questions.final.0", ATTENTION | {"on_fail": "ignore"}, r"questions.final\[0\].on_fail: 'ignore' is not one of "
+                                                             r"\['screen_out', 'continue'\]"),
+    ("questions.final.0", ATTENTION | {"required": False}, r"questions.final\[0\].required: an attention check is "
+                                                           "always required"),
+    ("questions.final.0", ATTENTION | {"options": ["B"]}, r"questions.final\[0\].options: expected an array of 2"),
+    ("questions.final.0", ATTENTION | {"id": "participant_status"}, r"questions.final\[0\].id: 'participant_status' "
+                                                                   "is a column"),
 ]
 
 
@@ -305,6 +339,37 @@ def test_a_page_of_answers(project):
     with pytest.raises(AnswerError, match="cooperative: an answer is required"):
         validate_answers(s.game_questions, {"factors": "x"})
     assert validate_answers(s.final_questions, {"experience": "Beginner"})["experience"] == "Beginner"
+
+
+def test_the_outcomes_recruiting_and_attention_checks_of_the_example(project, example_data):
+    s = parse_study(example_data, project / "study.toml", check_sources=False)
+    assert (s.recruiting.id_param, s.recruiting.params) == ("PROLIFIC_PID", ("STUDY_ID", "SESSION_ID"))
+    assert [s.outcome(o).code for o in OUTCOMES] == ["COOK2024", "COOKSCREEN", "COOKTIMEOUT", "COOKNOCONSENT",
+                                                    "COOKNOPARTNER"]
+    assert s.outcome("declined").text.startswith("You chose not to take part") and s.outcome("completed").text == ""
+    assert (s.game.lobby_timeout_s, s.game.on_lobby_timeout) == (300.0, "end")
+    assert s.public()["recruiting"] == {"id_param": "PROLIFIC_PID", "params": ["STUDY_ID", "SESSION_ID"]}
+    assert "COOKSCREEN" not in json.dumps(s.public())  # codes are handed out by the flow, at the end
+    with pytest.raises(KeyError, match="no outcome 'finished'"):
+        s.outcome("finished")
+    # without the sections: no codes, the default words, Prolific's parameter names
+    bare = _set(_set(_set(example_data, "completion", {}), "recruiting", ...), "game.lobby_timeout_seconds", ...)
+    b = parse_study(bare, project / "study.toml", check_sources=False)
+    assert b.outcome("timed_out") == Completion(None, None, OUTCOME_TEXTS["timed_out"])
+    assert b.recruiting == Recruiting() and b.game.lobby_timeout_s == 300.0
+    # an attention check: a choice to the page (never the answer), checked by the flow
+    d = _set(example_data, "questions.final", example_data["questions"]["final"] + [
+        {"id": "check", "type": "attention", "text": "Choose Purple.", "options": ["Blue", "Purple"],
+         "answer": "Purple", "on_fail": "continue"}])
+    q = parse_study(d, project / "study.toml", check_sources=False).question("check")
+    assert isinstance(q, AttentionQuestion) and (q.answer, q.on_fail, q.required) == ("Purple", "continue", True)
+    assert q.public() == {"id": "check", "type": "choice", "text": "Choose Purple.", "options": ["Blue", "Purple"],
+                          "required": True}
+    assert validate_answer(q, " Blue ") == "Blue" and not q.passed("Blue") and q.passed("Purple")
+    with pytest.raises(AnswerError, match="check: 'Red' is not one of the options"):
+        validate_answer(q, "Red")
+    with pytest.raises(AnswerError, match="check: an answer is required"):
+        validate_answer(q, None)
 
 
 def test_the_completion_url_fills_its_placeholders(project, example_data):

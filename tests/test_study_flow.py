@@ -9,6 +9,7 @@ import csv
 import io
 import json
 import sqlite3
+import time
 
 import jax
 import jax.numpy as jnp
@@ -71,8 +72,9 @@ def test_nothing_is_stored_before_consent_and_bad_requests_change_nothing(tmp_pa
                              ({"consent": True, "external_id": "../etc/passwd"}, 400), ([1, 2], 400)]:
             r = c.post("/api/study/consent", json=body)
             assert r.status_code == status, (body, r.text)
-        assert c.post("/api/study/consent", content=b"{not json").status_code == 400
-        assert c.post("/api/study/consent", content=b"x" * 70_000).status_code == 413
+        json_type = {"content-type": "application/json"}
+        assert c.post("/api/study/consent", content=b"{not json", headers=json_type).status_code == 400
+        assert c.post("/api/study/consent", content=b"x" * 70_000, headers=json_type).status_code == 413
         assert db_rows(db, "SELECT COUNT(*) FROM participants")[0][0] == 0
         assert c.get("/api/study/state").status_code == 401
         assert c.get("/api/study/state", headers={"authorization": "Bearer forged"}).status_code == 401
@@ -115,7 +117,7 @@ def test_nothing_is_stored_before_consent_and_bad_requests_change_nothing(tmp_pa
 
 
 def test_counterbalancing_stays_balanced_when_people_drop_out(tmp_path):
-    with study_client(tmp_path, drop_minutes=1.0) as c:
+    with study_client(tmp_path, drop_minutes=1.0, extra=RECRUITING) as c:
         now = [1000.0]
         c.flow.clock = lambda: now[0]
         people = [Person(c) for _ in range(4)]
@@ -137,10 +139,14 @@ def test_counterbalancing_stays_balanced_when_people_drop_out(tmp_path):
                 c.flow.participants[_pid(c, q)].seen = now[0]
         assert late.consent().status_code == 200
         assert c.flow.participants[_pid(c, late)].row == 2
-        assert c.get("/api/study/state", headers=gone.auth).status_code == 410
+        r = c.get("/api/study/state", headers=gone.auth)
+        assert r.status_code == 410 and "expired" in r.json()["error"]
+        # the person who timed out is shown their outcome's code (the recruiting service's "timed out")
+        assert (r.json()["state"]["outcome"], r.json()["state"]["completion"]["code"]) == ("timed_out", "TIMEDOUT")
         progress = c.get("/api/study/admin/progress", headers={"authorization": f"Bearer {ADMIN}"}).json()
         assert [r["in_progress"] for r in progress["rows"]] == [1, 1, 1, 1]
         assert sorted(p["status"] for p in progress["participants"]) == ["dropped"] + ["in_progress"] * 4
+        assert sorted(str(p["outcome"]) for p in progress["participants"]) == ["None"] * 4 + ["timed_out"]
 
 
 def _pid(c, person) -> int:
@@ -361,3 +367,249 @@ def test_each_participants_play_is_read_from_their_seat_of_their_recorded_games(
     assert [r["cluster"] for r in rows] == [0, 1] and rows[1]["steps"] == 48 and rows[0]["soups_delivered"] == 0
     with pytest.raises(FileNotFoundError, match="clusters.json"):
         style_clusters(plays, tmp_path / "nowhere")
+
+
+def test_a_study_server_serves_nothing_that_names_an_agent_to_anyone_but_the_admin(tmp_path):
+    """Every route of the study's server, for a participant and for nobody in particular, and the game's own
+    websocket: no agent name, source, kind or description; only the admin's routes name them."""
+    import re
+
+    from starlette.routing import Mount, Route
+
+    with study_client(tmp_path) as c:
+        a, b = Person(c), Person(c)
+        _to_first_game(a)
+        a.play("game")
+        a.wait_moved()
+        b.consent()
+        server = c.flow.server
+        gid = next(iter(db_rows(server.config.db, "SELECT id FROM games")))[0]
+        secrets_ = {a_.name for a_ in c.study.agents} | {"__practice__"}
+        secrets_ |= {p.description for p in server.partners.values()} | {p.source for p in server.partners.values()}
+        secrets_ |= {a_.spec for a_ in c.study.agents}
+        kinds = {f'"{p.kind}"' for p in server.partners.values()}
+
+        info = c.study.public()  # the researcher's own words, for everyone ("Cook soups." is no agent's name)
+        words = [info["title"], *info["texts"].values(), *(q["text"] for q in info["game_questions"]),
+                 *(q["text"] for q in info["final_questions"])]
+
+        def leaks(text: str) -> list[str]:
+            text = re.sub(r"[A-Za-z0-9_-]{32}", "<token>", text)  # session tokens are random letters
+            for w in words:
+                text = text.replace(json.dumps(w)[1:-1], "<text>")
+            found = [s for s in secrets_ if s and re.search(rf"(?<![A-Za-z0-9]){re.escape(s)}(?![A-Za-z0-9])", text)]
+            return found + [k for k in kinds if k in text]
+
+        seen = 0
+        for route in c.app.routes:
+            if isinstance(route, Mount):
+                continue
+            if not isinstance(route, Route):
+                continue
+            paths = [route.path.replace("{gid:int}", str(gid))]
+            if "{action:str}" in route.path:
+                paths = [route.path.replace("{action:str}", x) for x in ("next", "practice", "game", "answers", "fly")]
+            for path in paths:
+                for method in sorted(route.methods - {"HEAD"}):
+                    for who in (a, b, None):
+                        headers = who.auth if who else {}
+                        body = {"stage": who.state["stage"]} if who and who.state else {}
+                        r = c.request(method, path, headers=headers, json=body if method == "POST" else None)
+                        seen += 1
+                        if path.startswith(("/api/study/admin", "/api/admin", "/study/admin", "/api/games/")) or \
+                                path == "/admin":
+                            assert r.status_code == 403, (method, path, r.status_code)
+                        assert not leaks(r.text), (method, path, leaks(r.text))
+        assert seen > 40
+        assert c.get("/api/menu").status_code == 404  # the play page's menu lists every partner: not here
+        assert c.get("/").status_code in (200, 303) and "partner" not in c.get("/api/study").json()["texts"]
+        # the game's own messages (welcome, states, over) name the partner by its label only
+        a.refresh()
+        assert a.answers(3).status_code == 200
+        st = a.ok("game")
+        with c.websocket_connect("/ws") as ws:
+            ws.send_text(json.dumps({"type": "hello", "token": st["game"]["token"]}))
+            texts = []
+            while True:
+                texts.append(ws.receive_text())
+                if json.loads(texts[-1])["type"] == "over":
+                    break
+        assert not leaks("\n".join(texts)) and st["label"] in texts[0]
+        # the admin's view does name them (so the check above can see a name when there is one)
+        assert leaks(c.get("/api/study/admin/progress", headers=ADMIN_H).text)
+
+
+def test_the_exports_mark_or_leave_out_the_games_of_participants_still_in_progress(tmp_path):
+    import pickle
+
+    with study_client(tmp_path) as c:
+        done, busy = Person(c), Person(c)
+        done.through()
+        _to_first_game(busy)
+        busy.play("game")
+        busy.wait_moved()  # one finished game, not finished with the study
+        rows = list(csv.DictReader(io.StringIO(c.get("/api/study/admin/games.csv", headers=ADMIN_H).text)))
+        assert len(rows) == 5
+        assert sorted(r["participant_status"] for r in rows) == ["completed"] * 4 + ["in_progress"]
+        only = list(csv.DictReader(io.StringIO(c.get("/api/study/admin/games.csv?completed_only=1",
+                                                     headers=ADMIN_H).text)))
+        assert len(only) == 4 and {r["participant"] for r in only} == {"1"}
+        df = pickle.loads(c.get("/api/study/admin/human_data.pickle", headers=ADMIN_H).content)
+        by_game = df.groupby("game_id")["participant0_status"].first().to_dict()
+        assert sorted(by_game.values()) == ["completed"] * 4 + ["in_progress"]
+        assert df["participant1_status"].isna().all()  # an agent's seat
+        df = pickle.loads(c.get("/api/study/admin/human_data.pickle?completed_only=1", headers=ADMIN_H).content)
+        assert df["game_id"].nunique() == 4 and set(df["participant0_status"]) == {"completed"}
+        assert c.get("/api/study/admin/games.csv?completed_only=yes", headers=ADMIN_H).status_code == 400
+
+
+RECRUITING = """
+[recruiting]
+id_param = "PID"
+params = ["STUDY", "SESS"]
+
+[completion.declined]
+code = "NOCONSENT"
+redirect_url = "https://recruit.example/return?cc={code}&p={participant}"
+text = "No problem: nothing was kept."
+
+[completion.timed_out]
+code = "TIMEDOUT"
+"""
+
+
+def test_recruiting_parameters_are_kept_per_participant_and_declining_stores_nothing(tmp_path):
+    with study_client(tmp_path, extra=RECRUITING) as c:
+        db = c.flow.server.config.db
+        assert c.get("/api/study").json()["recruiting"] == {"id_param": "PID", "params": ["STUDY", "SESS"]}
+        tables = ("participants", "sessions", "events", "games", "study_participants", "study_answers")
+        empty = {t: 0 for t in tables}
+        count = lambda: {t: db_rows(db, f"SELECT COUNT(*) FROM {t}")[0][0] for t in tables}  # noqa: E731
+        r = c.post("/api/study/decline", json={"external_id": "P-42", "params": {"STUDY": "s1"}})
+        assert r.status_code == 200, r.text
+        assert r.json() == {"kind": "ended", "outcome": "declined", "text": "No problem: nothing was kept.",
+                            "completion": {"code": "NOCONSENT", "url": "https://recruit.example/return?cc=NOCONSENT&p=P-42"}}
+        assert count() == empty  # nothing stored for a person who declines, not even their id
+        for body, text in [({"consent": True, "params": {"STUDY_ID": "s1"}}, "unknown parameter(s) ['STUDY_ID']"),
+                           ({"consent": True, "params": {"STUDY": "a b"}}, "params.STUDY: 1-64 letters"),
+                           ({"consent": True, "params": ["STUDY"]}, "params: expected an object"),
+                           ({"consent": True, "external_id": "x\n"}, "external_id: 1-64")]:
+            r = c.post("/api/study/consent", json=body)
+            assert r.status_code == 400 and text in r.json()["error"], r.text
+        assert count() == empty
+        p = Person(c)
+        assert p.consent(external_id="P-42", params={"STUDY": "s1", "SESS": "x.9"}).status_code == 200
+        q = Person(c)
+        assert q.consent(external_id="P-43", params={"SESS": "y"}).status_code == 200
+        progress = c.get("/api/study/admin/progress", headers=ADMIN_H).json()["participants"]
+        assert [(x["external_id"], x["params"], x["outcome"]) for x in progress] == [
+            ("P-42", {"STUDY": "s1", "SESS": "x.9"}, None), ("P-43", {"SESS": "y"}, None)]
+        people = list(csv.DictReader(io.StringIO(c.get("/api/study/admin/participants.csv", headers=ADMIN_H).text)))
+        assert [(x["external_id"], x["STUDY"], x["SESS"], x["outcome"]) for x in people] == [
+            ("P-42", "s1", "x.9", ""), ("P-43", "", "y", "")]
+        # kept across a restart of the flow (read back from the database)
+        assert db_rows(db, "SELECT params FROM study_participants ORDER BY participant")[0] == (
+            json.dumps({"STUDY": "s1", "SESS": "x.9"}),)
+
+
+ATTENTION = """
+[[questions.game]]
+id = "check"
+type = "attention"
+text = "To show that you read this, choose Green."
+options = ["Red", "Green", "Blue"]
+answer = "Green"
+on_fail = "{on_fail}"
+
+[completion.screened_out]
+code = "SCREENED"
+redirect_url = "https://recruit.example/return?cc={{code}}"
+"""
+
+
+def test_a_failed_attention_check_screens_the_person_out_with_its_own_code(tmp_path):
+    with study_client(tmp_path, extra=ATTENTION.format(on_fail="screen_out")) as c:
+        db = c.flow.server.config.db
+        page = [q for q in c.get("/api/study").json()["game_questions"] if q["id"] == "check"]
+        assert page == [{"id": "check", "type": "choice", "text": "To show that you read this, choose Green.",
+                         "options": ["Red", "Green", "Blue"], "required": True}]  # the right answer stays here
+        ok, out = Person(c), Person(c)
+        for q in (ok, out):
+            _to_first_game(q)
+            q.play("game")
+            assert q.wait_moved()["kind"] == "game_questions"
+        assert ok.answers(4, check="Green").status_code == 200 and ok.state["kind"] == "game"
+        stage = out.state["stage"]
+        r = out.answers(2, check="Red")
+        assert r.status_code == 200, r.text
+        assert out.state == {"stage": stage, "stages": len(c.study.plan(0)), "kind": "ended", "status": "dropped",
+                             "outcome": "screened_out", "text": c.study.outcome("screened_out").text,
+                             "questions": [], "game": None,
+                             "completion": {"code": "SCREENED",
+                                            "url": "https://recruit.example/return?cc=SCREENED"}}
+        # the answers are kept; the study has ended for them: every request shows the outcome (410)
+        assert db_rows(db, "SELECT value FROM study_answers WHERE question = 'check' ORDER BY participant") == [
+            ('"Green"',), ('"Red"',)]
+        r = c.get("/api/study/state", headers=out.auth)
+        assert r.status_code == 410 and r.json()["state"]["outcome"] == "screened_out"
+        assert out.post("game", stage=stage + 1).status_code == 410
+        progress = c.get("/api/study/admin/progress", headers=ADMIN_H).json()
+        assert [(x["status"], x["outcome"]) for x in progress["participants"]] == [("in_progress", None),
+                                                                                  ("dropped", "screened_out")]
+        assert sum(r_["in_progress"] for r_ in progress["rows"]) == 1  # their row is free again
+        people = list(csv.DictReader(io.StringIO(c.get("/api/study/admin/participants.csv", headers=ADMIN_H).text)))
+        assert [(x["outcome"], x["attention_failed"]) for x in people] == [("", "0"), ("screened_out", "1")]
+
+
+def test_a_failed_attention_check_with_on_fail_continue_is_counted_and_the_study_goes_on(tmp_path):
+    with study_client(tmp_path, extra=ATTENTION.format(on_fail="continue")) as c:
+        p = Person(c)
+        _to_first_game(p)
+        p.play("game")
+        p.wait_moved()
+        assert p.answers(3, check="Blue").status_code == 200 and p.state["kind"] == "game"
+        assert p.answers(3, check="Blue").status_code == 409  # a replay of it changes nothing
+        people = list(csv.DictReader(io.StringIO(c.get("/api/study/admin/participants.csv", headers=ADMIN_H).text)))
+        assert [(x["status"], x["attention_failed"]) for x in people] == [("in_progress", "1")]
+        (row,) = list(csv.DictReader(io.StringIO(c.get("/api/study/admin/games.csv", headers=ADMIN_H).text)))
+        assert row["check"] == "Blue"
+
+
+def test_nobody_in_the_lobby_in_time_ends_the_study_with_the_no_partner_outcome(tmp_path):
+    extra = '[completion.no_partner]\ncode = "NOPARTNER"\n'
+    with study_client(tmp_path, fourth="human", game_extra="lobby_timeout_seconds = 1.0", extra=extra) as c:
+        p = Person(c)
+        _to_first_game(p)
+        while _agent_of(c, p) != "Noise":  # to the game with another person
+            p.play("game")
+            p.wait_moved()
+            assert p.answers(3).status_code == 200
+        t0 = time.time()
+        msgs = p.play("game")  # connected, alone in the lobby: over when the timeout passes
+        assert msgs[-1]["type"] == "over" and msgs[-1]["reason"] == "no partner came" and time.time() - t0 >= 1.0
+        deadline = time.time() + 10
+        while (r := c.get("/api/study/state", headers=p.auth)).status_code == 200 and time.time() < deadline:
+            time.sleep(0.05)
+        assert r.status_code == 410
+        st = r.json()["state"]
+        assert (st["kind"], st["outcome"], st["completion"]["code"]) == ("ended", "no_partner", "NOPARTNER")
+        progress = c.get("/api/study/admin/progress", headers=ADMIN_H).json()["participants"]
+        assert [(x["status"], x["outcome"]) for x in progress] == [("dropped", "no_partner")]
+        db = c.flow.server.config.db
+        assert db_rows(db, "SELECT g.status, g.end_reason, sg.status FROM games g JOIN study_games sg ON "
+                           "sg.game = g.id WHERE sg.agent = 'Noise'") == [("aborted", "no partner came", "interrupted")]
+
+
+def test_with_on_lobby_timeout_skip_the_person_goes_on_to_the_next_game(tmp_path):
+    with study_client(tmp_path, fourth="human", game_extra='lobby_timeout_seconds = 1.0\non_lobby_timeout = "skip"'
+                      ) as c:
+        p = Person(c)
+        _to_first_game(p)
+        while _agent_of(c, p) != "Noise":
+            p.play("game")
+            p.wait_moved()
+            assert p.answers(3).status_code == 200
+        stage = p.state["stage"]
+        p.play("game")
+        st = p.wait_moved()
+        assert st["stage"] == stage + 2 and st["kind"] in ("game", "final_questions")

@@ -40,8 +40,10 @@ from jaxcook.study.analysis import (
 )
 from jaxcook.study.assignment import AssignmentError, Counterbalance, next_row, williams_square
 from jaxcook.study.config import (
+    OUTCOMES,
     Agent,
     AnswerError,
+    AttentionQuestion,
     ChoiceQuestion,
     LikertQuestion,
     Stage,

@@ -38,9 +38,28 @@ DEFAULT_TICK_HZ = 6.67
 RULES = ("2019", "interact")
 #: what an agent's ``source`` may turn out to be (its optional ``kind`` must match)
 SOURCE_KINDS = ("random", "scripted", "aa", "run", "fcp", "bc", "checkpoint", "human")
-QUESTION_TYPES = ("likert", "text", "choice")
+QUESTION_TYPES = ("likert", "text", "choice", "attention")
+#: what a failed attention check leads to: the study ends for the person (the ``screened_out`` outcome), or
+#: the answer is kept (and counted in the exports) and the study goes on
+ATTENTION_ON_FAIL = ("screen_out", "continue")
 #: the per-game table's own columns: no question may take their names
-RESERVED_IDS = ("participant", "agent", "label", "position", "row", "score", "game", "steps", "practice")
+RESERVED_IDS = ("participant", "agent", "label", "position", "row", "score", "game", "steps", "practice",
+                "participant_status")
+#: how a participant leaves the study: each may have its own code and redirect (``[completion]`` is the first,
+#: ``[completion.<outcome>]`` the others). ``completed``: the debrief; ``screened_out``: failed an attention
+#: check whose ``on_fail`` is ``"screen_out"``; ``timed_out``: came back after ``order.drop_after_minutes`` of
+#: inactivity (the service's "timed out" or "returned"); ``declined``: did not consent (nothing stored);
+#: ``no_partner``: nobody came for the game with another person within ``game.lobby_timeout_seconds``
+OUTCOMES = ("completed", "screened_out", "timed_out", "declined", "no_partner")
+OUTCOME_TEXTS = {
+    "screened_out": "Thank you for your time. This study ends here for you: an answer did not pass one of the "
+                    "study's checks.",
+    "timed_out": "This session has expired: it was inactive for too long. Thank you for your time.",
+    "declined": "You chose not to take part. Nothing about you was stored. You may close this page.",
+    "no_partner": "Nobody else arrived in time for the game with another person, so the study ends here. "
+                  "Thank you for waiting.",
+}
+_PARAM = re.compile(r"^[A-Za-z][A-Za-z0-9_]{0,39}$")
 #: words that give an agent away; a label may use none of them, nor any word of an agent's name
 REVEALING = frozenset({"aa", "archetype", "archetypal", "archetypes", "random", "randomly", "scripted", "script",
                        "ppo", "bc", "selfplay", "sp", "fcp", "human", "humanaware", "trained", "cloned",
@@ -97,6 +116,10 @@ class GameSettings:
     interrupted: str = "replay"
     max_attempts: int = 2
     grace_s: float = 60.0  # how long a game waits, paused, for a lost connection to come back
+    #: how long the first participant waits in the lobby of a game with another person before nobody came;
+    #: then "end" (the ``no_partner`` outcome) or "skip" (on to the next game, its questionnaire too)
+    lobby_timeout_s: float = 300.0
+    on_lobby_timeout: str = "end"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -178,21 +201,54 @@ class ChoiceQuestion:
                 "required": self.required}
 
 
-Question = LikertQuestion | TextQuestion | ChoiceQuestion
+@dataclasses.dataclass(frozen=True)
+class AttentionQuestion:
+    """An attention check: a single choice with one right ``answer``; a wrong one leads where ``on_fail`` says
+    (:data:`ATTENTION_ON_FAIL`). The page sees a choice question (never the answer)."""
+
+    id: str
+    text: str
+    options: tuple[str, ...]
+    answer: str
+    on_fail: str = "screen_out"
+    required: bool = True
+    type: ClassVar[str] = "attention"
+
+    def passed(self, value) -> bool:
+        return value == self.answer
+
+    def public(self) -> dict:
+        return {"id": self.id, "type": "choice", "text": self.text, "options": list(self.options),
+                "required": self.required}
+
+
+Question = LikertQuestion | TextQuestion | ChoiceQuestion | AttentionQuestion
 
 
 @dataclasses.dataclass(frozen=True)
 class Completion:
-    """How a participant leaves: a code to show and/or a URL to send them to (recruiting services)."""
+    """How a participant leaves (one of :data:`OUTCOMES`): a code to show and/or a URL to send them to
+    (recruiting services), and for every outcome but ``completed`` (whose words are ``texts.debrief``) the
+    words the page shows."""
 
     code: str | None = None
     redirect_url: str | None = None  # may hold {code} and {participant}
+    text: str = ""
 
     def url(self, participant: str = "") -> str | None:
         if self.redirect_url is None:
             return None
         return self.redirect_url.replace("{code}", quote(self.code or "", safe="")).replace(
             "{participant}", quote(str(participant), safe=""))
+
+
+@dataclasses.dataclass(frozen=True)
+class Recruiting:
+    """The URL parameters a recruiting service adds to the study link (Prolific's by default), kept per
+    participant: ``id_param`` is their id on the service (the ``external_id``), ``params`` the others."""
+
+    id_param: str = "PROLIFIC_PID"
+    params: tuple[str, ...] = ("STUDY_ID", "SESSION_ID")
 
 
 #: the kinds of :class:`Stage`, in the order a participant meets them
@@ -225,6 +281,17 @@ class Study:
     game_questions: tuple[Question, ...]
     final_questions: tuple[Question, ...] = ()
     completion: Completion = Completion()
+    #: the other outcomes' codes and redirects (:data:`OUTCOMES`); a missing one has no code, its default words
+    outcomes: Mapping[str, Completion] = dataclasses.field(default_factory=dict)
+    recruiting: Recruiting = Recruiting()
+
+    def outcome(self, name: str) -> Completion:
+        """The code, redirect and words of outcome ``name`` (one of :data:`OUTCOMES`)."""
+        if name not in OUTCOMES:
+            raise KeyError(f"no outcome {name!r}; outcomes: {list(OUTCOMES)}")
+        if name == "completed":
+            return self.completion
+        return self.outcomes.get(name) or Completion(text=OUTCOME_TEXTS[name])
 
     @property
     def agent_names(self) -> tuple[str, ...]:
@@ -281,7 +348,8 @@ class Study:
                              "min_games": self.practice.min_games, "seconds": self.practice.seconds},
                 "labels": [a.label for a in self.agents],
                 "game_questions": [q.public() for q in self.game_questions],
-                "final_questions": [q.public() for q in self.final_questions]}
+                "final_questions": [q.public() for q in self.final_questions],
+                "recruiting": {"id_param": self.recruiting.id_param, "params": list(self.recruiting.params)}}
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -293,7 +361,7 @@ def validate_answer(question: Question, value: Any) -> int | str | None:
     of one, as a form sends it), the stripped text for a text question, the option for a choice; ``None`` for
     an unanswered optional question. Raises :class:`AnswerError` naming the question otherwise."""
     qid = getattr(question, "id", None)
-    if not isinstance(question, (LikertQuestion, TextQuestion, ChoiceQuestion)):
+    if not isinstance(question, (LikertQuestion, TextQuestion, ChoiceQuestion, AttentionQuestion)):
         raise AnswerError(f"not a question: {question!r}")
     if value is None or (isinstance(value, str) and not value.strip()):
         if question.required:
@@ -596,7 +664,19 @@ def _question(r: _Reader) -> Question:
                                         f"spaces, got {o!r}")
         if len(set(opts)) != len(opts):
             r.fail("options", f"options must be distinct, got {opts}")
-        q = ChoiceQuestion(qid, text, tuple(opts), r.bool("required", True))
+        if qtype == "choice":
+            q = ChoiceQuestion(qid, text, tuple(opts), r.bool("required", True))
+        else:
+            answer = r.str("answer", max_len=200)
+            if answer not in opts:
+                r.fail("answer", f"{answer!r} is not one of the options {opts}")
+            on_fail = r.str("on_fail", "screen_out", max_len=20)
+            if on_fail not in ATTENTION_ON_FAIL:
+                r.fail("on_fail", f"{on_fail!r} is not one of {list(ATTENTION_ON_FAIL)}")
+            if r.has("required") and r.raw("required") is not True:
+                r.fail("required", "an attention check is always required")
+            r.used.add("required")
+            q = AttentionQuestion(qid, text, tuple(opts), answer, on_fail)
     r.done()
     return q
 
@@ -633,8 +713,12 @@ def parse_study(data: Mapping, path: str | Path, root: str | Path | None = None,
     interrupted = g.str("interrupted", "replay", max_len=20)
     if interrupted not in ("replay", "skip"):
         g.fail("interrupted", f"{interrupted!r}: 'replay' (play that game again) or 'skip' (go on)")
+    on_lobby = g.str("on_lobby_timeout", "end", max_len=20)
+    if on_lobby not in ("end", "skip"):
+        g.fail("on_lobby_timeout", f"{on_lobby!r}: 'end' (the no_partner outcome) or 'skip' (on to the next game)")
     game = GameSettings(layout, seconds, tick_hz, steps, rules, g.int("human_seat", 0, 0, 1), interrupted,
-                        g.int("max_attempts", 2, 1, 10), g.float("grace_seconds", 60.0, 1.0, 3600.0, lo_open=False))
+                        g.int("max_attempts", 2, 1, 10), g.float("grace_seconds", 60.0, 1.0, 3600.0, lo_open=False),
+                        g.float("lobby_timeout_seconds", 300.0, 1.0, 3600.0, lo_open=False), on_lobby)
     g.done()
 
     p = top.table("practice", required=False)
@@ -703,6 +787,36 @@ def parse_study(data: Mapping, path: str | Path, root: str | Path | None = None,
             ids[qq.id] = f"questions.{group}[{i}].id"
 
     c = top.table("completion", required=False)
+    completion = _completion(c, with_text=False)
+    outcomes = {}
+    for outcome in OUTCOMES[1:]:
+        if c.has(outcome):
+            outcomes[outcome] = _completion(c.table(outcome), with_text=True, default_text=OUTCOME_TEXTS[outcome])
+    c.done()
+
+    rc = top.table("recruiting", required=False)
+    id_param = rc.str("id_param", "PROLIFIC_PID", max_len=40, pattern=_PARAM,
+                      hint=" (a URL parameter name: a letter, then letters, digits or _)")
+    params = rc.raw("params", ["STUDY_ID", "SESSION_ID"])
+    if not isinstance(params, list) or len(params) > 10:
+        rc.fail("params", f"expected an array of at most 10 URL parameter names, got {_tname(params)}")
+    for i, name_ in enumerate(params):
+        if not isinstance(name_, str) or not _PARAM.fullmatch(name_):
+            rc.fail(f"params[{i}]", f"{name_!r} is not a URL parameter name (a letter, then letters, digits or _)")
+        if name_ == id_param:
+            rc.fail(f"params[{i}]", f"{name_!r} is already recruiting.id_param")
+    if len(set(params)) != len(params):
+        rc.fail("params", f"names must be distinct, got {params}")
+    recruiting = Recruiting(id_param, tuple(params))
+    rc.done()
+    top.done()
+    return Study(name=name, title=title, path=path, root=root, texts=texts, game=game, practice=practice,
+                 agents=agents, order=order, game_questions=game_q, final_questions=final_q, completion=completion,
+                 outcomes=outcomes, recruiting=recruiting)
+
+
+def _completion(c: _Reader, with_text: bool, default_text: str = "") -> Completion:
+    """An outcome's ``code``, ``redirect_url`` (and ``text``) from its table."""
     code = c.str("code", None, max_len=64, pattern=_CODE, hint=" (letters, digits, '_' and '-')")
     url = c.str("redirect_url", None, max_len=2000)
     if url is not None:
@@ -713,12 +827,12 @@ def parse_study(data: Mapping, path: str | Path, root: str | Path | None = None,
         if bad:
             c.fail("redirect_url", f"unknown placeholder(s) {bad}; use {{code}} and {{participant}}")
         if "{code}" in url and code is None:
-            c.fail("redirect_url", "uses {code}, but completion.code is not set")
-    completion = Completion(code, url)
+            c.fail("redirect_url", f"uses {{code}}, but {c.key('code')} is not set")
+    text = c.str("text", default_text, max_len=5000).strip() if with_text else ""
+    if not with_text:
+        return Completion(code, url)
     c.done()
-    top.done()
-    return Study(name=name, title=title, path=path, root=root, texts=texts, game=game, practice=practice,
-                 agents=agents, order=order, game_questions=game_q, final_questions=final_q, completion=completion)
+    return Completion(code, url, text)
 
 
 def _length(r: _Reader, tick_hz: float) -> tuple[float, int]:

@@ -8,9 +8,17 @@ before it is answered, so a reload, a lost connection or a restarted server resu
 
 Participants hold a study token (``Authorization: Bearer``; only its SHA-256 is stored); every request names the
 stage the page shows, and a request for another stage (a replayed or stale request) changes nothing. Nothing is
-stored before consent. A game that ends early is marked ``interrupted`` and, as the study file says, played
-again or skipped. A person not seen for ``[order] drop_after_minutes`` has dropped out: their order row is free
-again (completed rows stay balanced, :mod:`jaxcook.study.assignment`) and their token ends.
+stored before consent, and nothing for a person who declines (:meth:`StudyFlow.decline`). A game that ends
+early is marked ``interrupted`` and, as the study file says, played again or skipped. A person not seen for
+``[order] drop_after_minutes`` has dropped out: their order row is free again (completed rows stay balanced,
+:mod:`jaxcook.study.assignment`) and their token ends.
+
+Every participant leaves with an outcome (:data:`~jaxcook.study.config.OUTCOMES`), each with the study file's
+code and redirect: ``completed`` (the debrief), ``screened_out`` (a failed attention check whose ``on_fail`` is
+``"screen_out"``: the answers are kept, the study ends), ``timed_out`` (dropped for inactivity: told when they
+come back), ``no_partner`` (nobody came to the lobby of the game with another person within
+``game.lobby_timeout_seconds``, when ``on_lobby_timeout = "end"``) and ``declined``. A participant who left
+before the end is ``dropped`` (their row is free again); their token then only shows their outcome (410).
 """
 
 from __future__ import annotations
@@ -23,8 +31,8 @@ import secrets
 import time
 from typing import Any
 
-from jaxcook.study.config import AnswerError, Stage, Study, validate_answers
-from jaxcook.study.store import COMPLETED, DROPPED, IN_PROGRESS, create_tables
+from jaxcook.study.config import AnswerError, AttentionQuestion, Stage, Study, validate_answers
+from jaxcook.study.store import COMPLETED, DROPPED, IN_PROGRESS, create_tables, outcome_of
 from jaxcook.web.games import GameConfig
 from jaxcook.web.partners import HUMAN, Partner
 from jaxcook.web.server import LIVE, Game, GameResult, PlayServer, Session
@@ -33,6 +41,8 @@ from jaxcook.web.storage import token_digest
 #: the practice partner's name on the play server (agent names are the study file's)
 PRACTICE = "__practice__"
 _EXTERNAL_ID = re.compile(r"^[A-Za-z0-9_.:-]{1,64}$")
+#: the end reason of a lobby game nobody came to within ``game.lobby_timeout_seconds``
+NO_PARTNER = "no partner came"
 
 
 class StudyRequestError(ValueError):
@@ -55,6 +65,8 @@ class Participant:
     external_id: str | None
     seen: float
     plan: tuple[Stage, ...]
+    outcome: str | None = None  # how they left (None: in progress); see the module docstring
+    params: dict = dataclasses.field(default_factory=dict)  # the recruiting service's other URL parameters
     game: Game | None = None  # the live game of the current stage (or practice)
     session: Session | None = None
     attempts: dict = dataclasses.field(default_factory=dict)  # stage -> games started there
@@ -95,8 +107,11 @@ class StudyFlow:
         self.by_token: dict[str, int] = {}
         self.live: dict[int, list[tuple[int, int, bool]]] = {}  # game id -> [(participant, stage, practice)]
         self.lobby: dict[str, Game] = {}  # a human agent's name -> a game waiting for its second participant
+        self.lobby_since: dict[int, float] = {}  # lobby game id -> when it opened (the event loop's clock)
         self._assign_lock = asyncio.Lock()
+        self._watcher: asyncio.Task | None = None
         server.start_hooks.append(self.start)
+        server.stop_hooks.append(self.stop)
         server.end_hooks.append(self.on_game_end)
 
     # ------------------------------------------------------------------------------- start, recovery
@@ -107,15 +122,16 @@ class StudyFlow:
 
         def load(con):
             ps = con.execute("SELECT participant, token_sha256, row, stage, status, practice_games, external_id, "
-                             "seen FROM study_participants WHERE study = ?", (name,)).fetchall()
+                             "seen, outcome, params FROM study_participants WHERE study = ?", (name,)).fetchall()
             gs = con.execute("SELECT sg.game, sg.participant, sg.stage, sg.practice, sg.status, g.status FROM "
                              "study_games sg JOIN games g ON g.id = sg.game WHERE sg.study = ? ORDER BY sg.game",
                              (name,)).fetchall()
             return ps, gs
 
         ps, gs = await self.server.recorder.transaction(load)
-        for pid, digest, row, stage, status, practice, ext, seen in ps:
-            p = Participant(pid, digest, row, stage, status, practice, ext, seen, self.study.plan(row))
+        for pid, digest, row, stage, status, practice, ext, seen, outcome, params in ps:
+            p = Participant(pid, digest, row, stage, status, practice, ext, seen, self.study.plan(row),
+                            outcome_of(status, outcome), json.loads(params) if params else {})
             self.participants[pid] = p
             self.by_token[digest] = pid
         for gid, pid, stage, practice, status, game_status in gs:
@@ -126,6 +142,29 @@ class StudyFlow:
                     p.interrupted[stage] = p.interrupted.get(stage, 0) + 1
             if status == "live":  # the server stopped before the game's end reached the study
                 await self._settle(p, gid, stage, bool(practice), "over" if game_status == "over" else "aborted")
+        if any(a.kind == "human" for a in self.study.agents):
+            self._watcher = asyncio.ensure_future(self._watch_lobby())
+
+    async def stop(self) -> None:
+        if self._watcher is not None:
+            self._watcher.cancel()
+            try:
+                await self._watcher
+            except (asyncio.CancelledError, Exception):
+                pass
+
+    async def _watch_lobby(self, every: float = 0.25) -> None:
+        """End lobby games nobody joined within ``game.lobby_timeout_seconds`` (:data:`NO_PARTNER`)."""
+        limit = self.study.game.lobby_timeout_s
+        loop = asyncio.get_running_loop()
+        while True:
+            await asyncio.sleep(every)
+            now = loop.time()
+            for g in list(self.lobby.values()):
+                since = self.lobby_since.get(g.id)
+                if since is not None and g.status == "waiting" and g.sessions[1] is None and now - since > limit:
+                    self.lobby_since.pop(g.id, None)
+                    g.loop.request_end(g, "aborted", NO_PARTNER)
 
     # ------------------------------------------------------------------------------------- requests
     def participant(self, token: str | None) -> Participant:
@@ -136,17 +175,48 @@ class StudyFlow:
             raise StudyRequestError("unknown study token", 401)
         p = self.participants[pid]
         if p.status == DROPPED:
-            raise StudyRequestError("this session has expired (it was inactive for too long); thank you", 410)
+            raise self._gone(p)
         return p
+
+    def _gone(self, p: Participant) -> StudyRequestError:
+        """The answer to any request of a participant who left before the end: 410 and their outcome."""
+        why = {"timed_out": "this session has expired (it was inactive for too long); thank you",
+               "screened_out": "this study has ended for you; thank you",
+               "no_partner": "this study has ended: nobody came for the game with another person; thank you"}
+        return StudyRequestError(why.get(p.outcome, why["timed_out"]), 410, state=self.view(p))
+
+    def _external(self, body: dict) -> tuple[str | None, dict]:
+        """The recruiting service's id and the other kept URL parameters of a consent (or decline) body."""
+        ext = body.get("external_id")
+        if ext is not None and (not isinstance(ext, str) or not _EXTERNAL_ID.fullmatch(ext)):
+            raise StudyRequestError("external_id: 1-64 letters, digits or _ . : -", 400)
+        params = body.get("params", {})
+        names = self.study.recruiting.params
+        if not isinstance(params, dict):
+            raise StudyRequestError(f"params: expected an object of URL parameters, got {type(params).__name__}")
+        unknown = sorted(str(k)[:40] for k in params if k not in names)
+        if unknown:
+            raise StudyRequestError(f"params: unknown parameter(s) {unknown}; this study keeps {list(names)}")
+        for k, v in params.items():
+            if not isinstance(v, str) or not _EXTERNAL_ID.fullmatch(v):
+                raise StudyRequestError(f"params.{k}: 1-64 letters, digits or _ . : -", 400)
+        return ext, dict(params)
+
+    async def decline(self, body: dict) -> dict:
+        """Consent declined: the ``declined`` outcome's words, code and redirect. Nothing is stored (nor is
+        the recruiting id, which only fills the redirect's ``{participant}``)."""
+        _keys(body, set(), {"external_id", "params"})
+        ext, _ = self._external(body)
+        c = self.study.outcome("declined")
+        return {"kind": "ended", "outcome": "declined", "text": c.text,
+                "completion": {"code": c.code, "url": c.url(ext or "")}}
 
     async def consent(self, body: dict) -> dict:
         """Consent given: a participant, their order row and a token. Nothing is stored before this."""
-        _keys(body, {"consent"}, {"external_id"})
+        _keys(body, {"consent"}, {"external_id", "params"})
         if body["consent"] is not True:
             raise StudyRequestError("consent must be true to take part; nothing was stored", 400)
-        ext = body.get("external_id")
-        if ext is not None and (not isinstance(ext, str) or not _EXTERNAL_ID.match(ext)):
-            raise StudyRequestError("external_id: 1-64 letters, digits or _ . : -", 400)
+        ext, params = self._external(body)
         async with self._assign_lock:
             await self._expire()
             row = self.design.assign((p.row, p.status) for p in self.participants.values())
@@ -160,11 +230,12 @@ class StudyFlow:
 
             def insert(con):
                 con.execute("INSERT INTO study_participants (participant, study, token_sha256, row, stage, status, "
-                            "practice_games, external_id, created, seen) VALUES (?, ?, ?, ?, 1, ?, 0, ?, ?, ?)",
-                            (pid, self.study.name, digest, row, IN_PROGRESS, ext, now, now))
+                            "practice_games, external_id, created, seen, params) VALUES (?, ?, ?, ?, 1, ?, 0, ?, ?, "
+                            "?, ?)", (pid, self.study.name, digest, row, IN_PROGRESS, ext, now, now,
+                                      json.dumps(params) if params else None))
 
             await self.server.recorder.transaction(insert)
-            p = Participant(pid, digest, row, 1, IN_PROGRESS, 0, ext, now, self.study.plan(row))
+            p = Participant(pid, digest, row, 1, IN_PROGRESS, 0, ext, now, self.study.plan(row), params=params)
             self.participants[pid] = p
             self.by_token[digest] = pid
         return {"token": token, "state": self.view(p)}
@@ -186,7 +257,7 @@ class StudyFlow:
             raise StudyRequestError(f"stage: expected an integer, got {type(stage).__name__}")
         async with p.lock:
             if p.status == DROPPED:
-                raise StudyRequestError("this session has expired; thank you", 410)
+                raise self._gone(p)
             if stage != p.stage:
                 raise StudyRequestError(f"stale request: it is for stage {stage}, this participant is at stage "
                                         f"{p.stage} ({p.current.kind}); nothing was changed", 409,
@@ -254,6 +325,7 @@ class StudyFlow:
                                 countdown_s=self.countdown_s, record=True, round_type="main")
             game = await self.server.create_game(config, [session, None])
             self.lobby[st.agent] = game
+            self.lobby_since[game.id] = asyncio.get_running_loop().time()
         await self._register(p, game, session, st.agent, practice=False)
 
     async def _new_game(self, p: Participant, partner: str, label: str, steps: int, record: bool,
@@ -292,27 +364,45 @@ class StudyFlow:
         now, stage, name = self.clock(), p.stage, self.study.name
         nxt = stage + 1
         done = p.plan[nxt].kind == "debrief"
+        screened = any(isinstance(q, AttentionQuestion) and q.on_fail == "screen_out" and not q.passed(values[q.id])
+                       for q in st.questions)
 
         def write(con):
             con.executemany("INSERT INTO study_answers (participant, study, stage, position, agent, question, value, "
                             "time) VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
                             [(p.id, name, stage, st.position, st.agent, q, json.dumps(v), now)
                              for q, v in values.items()])
-            self._write_stage(con, p, nxt, done, now)
+            if screened:  # the answers are kept; the study ends here for them (their row is free again)
+                self._write_end(con, p, "screened_out", now)
+            else:
+                self._write_stage(con, p, nxt, done, now)
 
         await self.server.recorder.transaction(write)
-        self._moved(p, nxt, done)
+        if screened:
+            p.status, p.outcome = DROPPED, "screened_out"
+        else:
+            self._moved(p, nxt, done)
 
     # ------------------------------------------------------------------------------- moving on
     def _write_stage(self, con, p: Participant, stage: int, done: bool, now: float) -> None:
-        con.execute("UPDATE study_participants SET stage = ?, status = ?, seen = ?, completed = ? WHERE "
+        con.execute("UPDATE study_participants SET stage = ?, status = ?, seen = ?, completed = ?, outcome = ? WHERE "
                     "participant = ? AND study = ?",
-                    (stage, COMPLETED if done else p.status, now, now if done else None, p.id, self.study.name))
+                    (stage, COMPLETED if done else p.status, now, now if done else None,
+                     "completed" if done else None, p.id, self.study.name))
+
+    def _write_end(self, con, p: Participant, outcome: str, now: float) -> None:
+        con.execute("UPDATE study_participants SET status = ?, outcome = ?, seen = ? WHERE participant = ? AND "
+                    "study = ?", (DROPPED, outcome, now, p.id, self.study.name))
+
+    async def _end(self, p: Participant, outcome: str) -> None:
+        """``p`` leaves before the end with ``outcome`` (dropped: their row is free again)."""
+        await self.server.recorder.transaction(self._write_end, p, outcome, self.clock())
+        p.status, p.outcome = DROPPED, outcome
 
     def _moved(self, p: Participant, stage: int, done: bool) -> None:
         p.stage = stage
         if done:
-            p.status = COMPLETED
+            p.status, p.outcome = COMPLETED, "completed"
 
     async def _advance(self, p: Participant, stage: int) -> None:
         stage = min(stage, len(p.plan) - 1)
@@ -328,14 +418,16 @@ class StudyFlow:
         for k, v in list(self.lobby.items()):
             if v.id == result.game:
                 del self.lobby[k]
+        self.lobby_since.pop(result.game, None)
         for pid, stage, practice in entries:
             p = self.participants[pid]
             async with p.lock:
                 if p.game is not None and p.game.id == result.game:
                     p.game, p.session = None, None
-                await self._settle(p, result.game, stage, practice, result.status)
+                await self._settle(p, result.game, stage, practice, result.status, result.reason)
 
-    async def _settle(self, p: Participant, gid: int, stage: int, practice: bool, status: str) -> None:
+    async def _settle(self, p: Participant, gid: int, stage: int, practice: bool, status: str,
+                      reason: str = "") -> None:
         """A game of ``p`` at ``stage`` ended with ``status`` ("over" or "aborted"): mark it, and move on."""
         outcome = "over" if status == "over" else "interrupted"
         if gid >= 0:  # recorded
@@ -353,6 +445,12 @@ class StudyFlow:
             return
         if outcome == "over":
             await self._advance(p, stage + 1)
+            return
+        if reason == NO_PARTNER:  # nobody came to the lobby in time
+            if self.study.game.on_lobby_timeout == "end":
+                await self._end(p, "no_partner")
+            else:
+                await self._advance(p, stage + 2)  # past this game's questionnaire too
             return
         p.interrupted[stage] = p.interrupted.get(stage, 0) + 1
         g = self.study.game
@@ -376,16 +474,22 @@ class StudyFlow:
             return
 
         def write(con):
-            con.executemany("UPDATE study_participants SET status = ? WHERE participant = ? AND study = ?",
-                            [(DROPPED, p.id, self.study.name) for p in gone])
+            con.executemany("UPDATE study_participants SET status = ?, outcome = ? WHERE participant = ? AND study = ?",
+                            [(DROPPED, "timed_out", p.id, self.study.name) for p in gone])
 
         await self.server.recorder.transaction(write)
         for p in gone:
-            p.status = DROPPED
+            p.status, p.outcome = DROPPED, "timed_out"
 
     # ----------------------------------------------------------------------------------------- views
     def view(self, p: Participant) -> dict:
-        """What the page of participant ``p`` may know: their stage and what it needs; never agent names."""
+        """What the page of participant ``p`` may know: their stage and what it needs; never agent names. One who
+        left before the end sees ``kind = "ended"``: their outcome, its words, code and redirect."""
+        if p.status == DROPPED:
+            c = self.study.outcome(p.outcome or "timed_out")
+            return {"stage": p.stage, "stages": len(p.plan), "kind": "ended", "status": p.status,
+                    "outcome": p.outcome or "timed_out", "text": c.text, "questions": [], "game": None,
+                    "completion": {"code": c.code, "url": c.url(p.external_id or str(p.id))}}
         st = p.current
         out = {"stage": p.stage, "stages": len(p.plan), "kind": st.kind, "status": p.status,
                "position": st.position, "games": len(self.study.agents), "label": st.label,
@@ -406,8 +510,9 @@ class StudyFlow:
 
     def progress(self) -> dict:
         """The admin's view: every participant's place, and completed / in progress per order row."""
-        rows = [{"participant": p.id, "external_id": p.external_id, "row": p.row, "stage": p.stage,
-                 "kind": p.current.kind, "position": p.current.position, "status": p.status,
+        rows = [{"participant": p.id, "external_id": p.external_id, "params": p.params, "row": p.row,
+                 "stage": p.stage, "kind": p.current.kind, "position": p.current.position, "status": p.status,
+                 "outcome": p.outcome,
                  "practice_games": p.practice_games, "seen": p.seen,
                  "live_game": p.game.id if p.game is not None and p.game.status in LIVE else None}
                 for p in sorted(self.participants.values(), key=lambda q: q.id)]

@@ -1,8 +1,12 @@
 // The study page: consent -> instructions -> practice -> (game -> questions) x N -> final questions -> end.
 // The server holds the participant's place; this page shows the stage it is told and sends what the person
-// does, naming the stage, so a reload (or a restarted server) resumes where they were. The study token lives in
-// localStorage; questionnaire drafts in sessionStorage. window.jaxcookStudy is what the page knows of the
-// study (tests and simulated participants read it); window.jaxcook the game's view, as on the play page.
+// does, naming the stage, so a reload (or a restarted server) resumes where they were: when the server goes
+// away the page keeps asking until it is back, and a game the restarted server no longer has sends the page
+// back to the stage (nobody has to reload). The study token lives in localStorage; questionnaire drafts in
+// sessionStorage. A recruiting service's URL parameters (the study file's [recruiting]) go with the consent.
+// Leaving before the end (declined, screened out, timed out, no partner) shows that outcome's words, code and
+// link. window.jaxcookStudy is what the page knows of the study (tests and simulated participants read it);
+// window.jaxcook the game's view, as on the play page.
 
 import { GameView, newView } from "./game.js";
 import { attachKeys } from "./input.js";
@@ -12,19 +16,41 @@ const TOKEN_KEY = "jaxcook-study-token";
 const SECTIONS = ["consent", "instructions", "practice", "game-intro", "game", "questions", "debrief"];
 const view = newView();
 window.jaxcook = view;
-const study = { info: null, state: null, kind: "loading", stage: null, error: null, busy: false, gameId: null };
+const study = { info: null, state: null, kind: "loading", stage: null, error: null, busy: false, gameId: null,
+  outcome: null };
 window.jaxcookStudy = study;
 let game = null;
 
 function token() { return localStorage.getItem(TOKEN_KEY); }
 
+const UNREACHABLE = "The study server cannot be reached at the moment; this page keeps trying.";
+
 async function api(method, path, body) {
   const headers = { "content-type": "application/json" };
   if (token()) headers.authorization = `Bearer ${token()}`;
-  const r = await fetch(path, { method, headers, body: body === undefined ? undefined : JSON.stringify(body) });
+  let r;
+  try {
+    r = await fetch(path, { method, headers, body: body === undefined ? undefined : JSON.stringify(body) });
+  } catch {  // the server is down (or restarting): status 0
+    return { ok: false, status: 0, data: { error: UNREACHABLE } };
+  }
   let data = {};
   try { data = await r.json(); } catch { /* an empty or non-JSON answer */ }
+  if (r.status >= 502 && r.status <= 504 && !data.error) return { ok: false, status: 0, data: { error: UNREACHABLE } };
   return { ok: r.ok, status: r.status, data };
+}
+
+// the URL parameters a recruiting service adds (study file: [recruiting]); `participant` also names the id
+function recruiting() {
+  const params = new URLSearchParams(location.search);
+  const names = (study.info && study.info.recruiting) || { id_param: "PROLIFIC_PID", params: [] };
+  const out = {};
+  const ext = params.get(names.id_param) || params.get("participant");
+  if (ext) out.external_id = ext;
+  const kept = {};
+  for (const n of names.params) if (params.get(n)) kept[n] = params.get(n);
+  if (Object.keys(kept).length) out.params = kept;
+  return out;
 }
 
 function paragraphs(el, text) {
@@ -84,8 +110,9 @@ function render(s) {
       ? `About your game with the ${s.label}` : "A few last questions";
     buildForm(s);
     show("questions");
-  } else if (s.kind === "debrief") {
-    paragraphs($("debrief-text"), study.info.texts.debrief);
+  } else if (s.kind === "debrief" || s.kind === "ended") {
+    paragraphs($("debrief-text"), s.kind === "debrief" ? study.info.texts.debrief : s.text);
+    study.outcome = s.kind === "debrief" ? "completed" : s.outcome;
     const c = s.completion || {};
     $("completion-code").hidden = !c.code;
     $("code").textContent = c.code || "";
@@ -104,7 +131,12 @@ function openGame(g) {
 }
 
 async function refresh() {
-  const r = await api("GET", "/api/study/state");
+  let r = await api("GET", "/api/study/state");
+  while (r.status === 0) {  // the server is away (restarting): ask again until it answers
+    message(UNREACHABLE);
+    await new Promise((res) => setTimeout(res, 1000));
+    r = await api("GET", "/api/study/state");
+  }
   if (r.ok) {
     render(r.data);
     return r.data;
@@ -113,10 +145,14 @@ async function refresh() {
     localStorage.removeItem(TOKEN_KEY);
     study.kind = "consent";
     show("consent");
-  } else if (r.status === 410) {
+  } else if (r.status === 410) {  // they left before the end (timed out, screened out, ...): their outcome
+    if (r.data.state) {
+      render(r.data.state);
+    } else {
+      study.kind = "expired";
+      show();
+    }
     localStorage.removeItem(TOKEN_KEY);
-    study.kind = "expired";
-    show();
     message(r.data.error);
   } else {
     setError(r.data.error || `HTTP ${r.status}`);
@@ -135,7 +171,7 @@ async function act(action, body = {}) {
       return r.data;
     }
     if (r.status === 409 && r.data.state) render(r.data.state);
-    if (r.status === 410 || r.status === 401) return refresh();
+    if (r.status === 410 || r.status === 401 || r.status === 0) return refresh();
     setError(r.data.error || `HTTP ${r.status}`);
     return null;
   } finally {
@@ -246,15 +282,21 @@ async function main() {
   paragraphs($("consent-text"), info.texts.consent);
   paragraphs($("instructions-text"), info.texts.instructions);
   paragraphs($("practice-text"), info.texts.practice);
-  game = new GameView(view, palette, { showReplay: false, onOver: () => afterGame() });
+  game = new GameView(view, palette, {
+    showReplay: false,
+    onOver: () => afterGame(),
+    // the server no longer has this game (it restarted): show the stage it says the person is at
+    onGone: () => { study.gameId = null; view.connection = null; refresh(); },
+  });
   attachKeys((action, t) => game.sendKey(action, t), { minRepeatMs: 1000 / info.game.tick_hz });
   $("agree").onchange = () => { $("consent-button").disabled = !$("agree").checked; };
+  $("decline-button").onclick = async () => {  // nothing is stored: the declined outcome's words, code, link
+    const r = await api("POST", "/api/study/decline", recruiting());
+    if (r.ok) render(r.data);
+    else setError(r.data.error || `HTTP ${r.status}`);
+  };
   $("consent-button").onclick = async () => {
-    const params = new URLSearchParams(location.search);
-    const ext = params.get("PROLIFIC_PID") || params.get("participant");
-    const body = { consent: true };
-    if (ext) body.external_id = ext;
-    const r = await api("POST", "/api/study/consent", body);
+    const r = await api("POST", "/api/study/consent", { consent: true, ...recruiting() });
     if (r.ok) {
       localStorage.setItem(TOKEN_KEY, r.data.token);
       render(r.data.state);

@@ -1,4 +1,5 @@
-// The study's admin view: order rows, games per agent and position, every participant's place. Refreshes.
+// The study's admin view: order rows, games per agent and position, every participant's place and outcome.
+// Refreshes.
 const $ = (id) => document.getElementById(id);
 
 function cell(tr, text) {
@@ -36,8 +37,10 @@ async function load() {
   }));
   $("participants").replaceChildren(...d.participants.map((p) => {
     const tr = document.createElement("tr");
-    cell(tr, p.participant); cell(tr, p.external_id || ""); cell(tr, p.row);
+    cell(tr, p.participant); cell(tr, p.external_id || "");
+    cell(tr, Object.entries(p.params || {}).map(([k, v]) => `${k}=${v}`).join(" ")); cell(tr, p.row);
     cell(tr, `${p.stage}: ${p.kind}${p.position ? ` ${p.position}` : ""}`); cell(tr, p.status);
+    cell(tr, p.outcome || "(in progress)").dataset.outcome = p.outcome || "";
     cell(tr, p.practice_games); cell(tr, new Date(p.seen * 1000).toLocaleTimeString());
     const td = cell(tr, "");
     if (p.live_game !== null) {
