@@ -1,18 +1,22 @@
 """The study page in a real browser (Debian's chromium via Playwright): simulated participants go through the
 whole flow with real clicks and key presses, the analysis runs on what was recorded; a reload mid-game and
-mid-questionnaire resumes where the person was."""
+mid-questionnaire resumes where the person was; a server process killed mid-game and started again sends the
+open page back to the game's stage by itself; the recruiting service's URL parameters are kept, and declining
+consent stores nothing."""
 
 from __future__ import annotations
 
 import csv
 import json
+import signal
 import sqlite3
 import sys
 from pathlib import Path
 
 import pytest
 from study_helpers import live_study_server, write_study
-from test_web_helpers import wait_until
+from test_study_process import _start
+from test_web_helpers import free_port, self_signed_cert, wait_until
 
 from jaxcook.study.config import load_study
 from jaxcook.study.simulate import SimulatedParticipant, rating_rule
@@ -175,3 +179,79 @@ def test_the_questionnaire_cannot_be_skipped_in_the_page(browser, tmp_path):
             assert _study(page)["stage"] == stage
         finally:
             context.close()
+
+
+def test_over_tls_at_its_public_name_the_page_keeps_the_recruiting_ids_and_recovers_from_a_kill(browser, tmp_path):
+    """Deployed as docs/human_study.md says: uvicorn's TLS (a self-signed certificate made here) and the public
+    origin the participants use (the browser resolves study.example.org to 127.0.0.1). That Host and Origin pass,
+    others are refused (a foreign Host 400 with the security headers, a foreign Origin 403, also for wss); the
+    page reaches the study at its public name over https and wss, with a recruiting service's URL parameters,
+    which are kept. Then SIGKILL mid-game, a new server process on the same database: the page (never reloaded)
+    learns that its game is gone, shows the game's stage again (interrupted) and the game starts again."""
+    import ssl
+
+    import httpx
+    from websockets.exceptions import InvalidStatus
+    from websockets.sync.client import connect
+
+    pytest.importorskip("cryptography")
+    cert, key = self_signed_cert(tmp_path, "study.example.org")
+    tls = ssl.create_default_context(cafile=str(cert))
+    study = write_study(tmp_path, steps=2000, tick_hz=30.0, practice_min=0)
+    db, port = tmp_path / "study.sqlite", free_port()
+    public = f"https://study.example.org:{port}"
+    args = ("--ssl-certfile", str(cert), "--ssl-keyfile", str(key), "--public-origin", public)
+    proc, url = _start(study, db, port, *args, tls=tls)
+    other = browser.browser_type.launch(executable_path=str(CHROMIUM), args=[
+        "--no-sandbox", "--disable-gpu", "--host-resolver-rules=MAP study.example.org 127.0.0.1"])
+    try:
+        with httpx.Client(verify=tls, base_url=url) as h:
+            assert h.get("/api/study", headers={"host": f"study.example.org:{port}"}).status_code == 200
+            r = h.get("/api/study", headers={"host": "evil.example"})
+            assert r.status_code == 400 and "default-src 'self'" in r.headers["content-security-policy"]
+            for headers, status in [({"origin": "https://evil.example"}, 403), ({"origin": f"http://study.example."
+                                     f"org:{port}"}, 403), ({"origin": public, "content-type": "text/plain"}, 415)]:
+                r = h.post("/api/study/consent", content=b'{"consent": true}',
+                           headers={"content-type": "application/json", "host": f"study.example.org:{port}"} | headers)
+                assert r.status_code == status, (headers, r.text)
+        with pytest.raises(InvalidStatus) as refused:
+            connect(f"wss://127.0.0.1:{port}/ws", ssl=tls, origin="https://evil.example")
+        assert refused.value.response.status_code == 403
+        context = other.new_context(ignore_https_errors=True)
+        page = context.new_page()
+        errors = []
+        page.on("pageerror", lambda e: errors.append(str(e)))
+        page.goto(f"{public}/study?PROLIFIC_PID=prolific-1&STUDY_ID=study9&SESSION_ID=sess3")
+        wait_until(lambda: _study(page)["kind"] == "consent", what="the consent page")
+        page.check("#agree")
+        page.click("#consent-button")
+        wait_until(lambda: _study(page)["kind"] == "instructions", what="the instructions")
+        page.click("#instructions-next")
+        wait_until(lambda: _study(page)["kind"] == "practice", what="practice")
+        page.click("#practice-ready")
+        wait_until(lambda: _study(page)["kind"] == "game", what="the first game")
+        page.click("#game-start")
+        first = wait_until(lambda: (g := _game(page))["status"] == "playing" and g["step"] > 5 and g,
+                           timeout=30, what="the game to play over wss")["game"]
+        stage = _study(page)["stage"]
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=10)
+        wait_until(lambda: _game(page)["status"] == "reconnecting", timeout=10, what="the page to notice")
+        proc, _ = _start(study, db, port, *args, tls=tls)
+        wait_until(lambda: (s := _study(page))["kind"] == "game" and s["state"]["interrupted"] == 1
+                   and page.is_visible("#game-intro") and not page.is_visible("#game"), timeout=60,
+                   what="the page to show the game's stage again")
+        assert _study(page)["stage"] == stage and "interrupted" in page.text_content("#game-note")
+        page.click("#game-start")
+        wait_until(lambda: (g := _game(page))["status"] == "playing" and g["game"] != first and g,
+                   timeout=30, what="the game to start again")
+        assert errors == []
+        context.close()
+    finally:
+        other.close()
+        proc.kill()
+        proc.wait()
+    con = sqlite3.connect(db)
+    rows = con.execute("SELECT external_id, params FROM study_participants").fetchall()
+    con.close()
+    assert [(e, json.loads(p)) for e, p in rows] == [("prolific-1", {"STUDY_ID": "study9", "SESSION_ID": "sess3"})]

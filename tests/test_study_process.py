@@ -79,17 +79,19 @@ def test_the_server_refuses_to_start_without_a_token_an_open_bind_without_tls_or
     assert not db.exists()  # refused before anything was created
 
 
-def _start(study: Path, db: Path, port: int):
+def _start(study: Path, db: Path, port: int, *args: str, tls=None):
+    """``eval/study_server.py`` on ``port`` (more ``args``; ``tls``: an SSL context trusting its certificate,
+    for a server given ``--ssl-certfile``), once it answers: (process, url)."""
     proc = subprocess.Popen([sys.executable, str(SCRIPT), "--study", str(study), "--db", str(db), "--port", str(port),
-                             "--buckets", "8", "--countdown", "0.1"], cwd=ROOT, env=_env(),
+                             "--buckets", "8", "--countdown", "0.1", *args], cwd=ROOT, env=_env(),
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    url = f"http://127.0.0.1:{port}"
+    url = f"{'https' if tls else 'http'}://127.0.0.1:{port}"
 
     def up():
         if proc.poll() is not None:
             raise AssertionError(f"the study server exited: {proc.stdout.read()}")
         try:
-            urllib.request.urlopen(f"{url}/api/study", timeout=1)
+            urllib.request.urlopen(f"{url}/api/study", timeout=1, context=tls)
             return True
         except (urllib.error.URLError, ConnectionError):
             return False
@@ -172,3 +174,26 @@ def test_the_bind_rule(host, tls, public, ok, tmp_path):
     cert.write_text("x")
     key.write_text("x")
     assert study_server.check_bind("0.0.0.0", str(cert), str(key), False) is True
+
+
+def test_the_proxy_configs_in_the_docs_forward_what_the_server_checks():
+    """docs/deploy: Caddy and nginx send the server's default loopback port what it checks: the public name as
+    Host (the one the command in their header passes as --public-origin), the websocket's upgrade; nginx
+    answers no other name."""
+    from urllib.parse import urlsplit
+
+    from jaxcook.web.server import check_public_origin
+
+    caddy = (ROOT / "docs/deploy/Caddyfile").read_text()
+    nginx = (ROOT / "docs/deploy/nginx.conf").read_text()
+    port = _script().parser().parse_args(["--study", "s.toml", "--db", "s.sqlite"]).port
+    assert f"reverse_proxy 127.0.0.1:{port}" in caddy and f"proxy_pass http://127.0.0.1:{port};" in nginx
+    for text in (caddy, nginx):
+        (origin,) = set(re.findall(r"--public-origin (\S+)", text))
+        assert check_public_origin(origin) == origin
+        host = urlsplit(origin).hostname
+        assert re.search(rf"^{re.escape(host)} \{{", caddy, re.M) and f"server_name {host};" in nginx
+    for line in ("proxy_set_header Host $host;", "proxy_set_header Upgrade $http_upgrade;",
+                 "proxy_set_header Connection $connection_upgrade;", "listen 443 ssl default_server;",
+                 "ssl_reject_handshake on;", "proxy_http_version 1.1;"):
+        assert line in nginx, line

@@ -516,3 +516,49 @@ def test_every_response_carries_the_security_headers_and_the_favicon_is_served(c
     assert icon.text.startswith("<svg") and "</svg>" in icon.text
     for page in STATIC.glob("*.html"):  # every page names it (no 404 per page load)
         assert '<link rel="icon" href="/favicon.ico"' in page.read_text(), page.name
+
+
+def test_a_running_servers_database_is_backed_up_consistently_and_never_overwritten(client, tmp_path):
+    """The online backup API mid-game (the server committing a tick every 25 ms): the copy is a consistent
+    snapshot (its ticks a contiguous prefix of the game's), one file, checked; a later backup has it all; an
+    existing file is never overwritten."""
+    import sqlite3
+    import sys
+
+    from jaxcook.web.storage import StorageError, backup
+
+    sys.path.insert(0, str(STATIC.parents[2] / "eval"))
+    try:
+        import backup_db
+    finally:
+        sys.path.pop(0)
+    db = client.cfg.db
+    t = client.post("/api/play", json={"partner": "random"}).json()
+    g = client.server.games[t["game"]]
+    with client.websocket_connect("/ws") as ws:
+        hello(ws, t["token"])
+        wait_until(lambda: g.step >= 5, what="5 steps")
+        mid = backup(db, tmp_path / "mid.sqlite")
+        play_to_end(ws)
+    con = sqlite3.connect(tmp_path / "mid.sqlite")
+    steps = [r[0] for r in con.execute("SELECT step FROM ticks WHERE game = ? ORDER BY step", (t["game"],))]
+    status = con.execute("SELECT status FROM games WHERE id = ?", (t["game"],)).fetchone()[0]
+    mode = con.execute("PRAGMA journal_mode").fetchone()[0]
+    con.close()
+    assert 5 <= len(steps) < 40 and steps == list(range(len(steps))) and status == "playing"
+    assert mid["ticks"] == len(steps) and mid["games"] == 1 and mode == "delete"
+    assert not (tmp_path / "mid.sqlite-wal").exists() and not (tmp_path / "mid.sqlite.partial").exists()
+    wait_until(lambda: read_game(db, t["game"]).status == "over", what="the game's end to be committed")
+    full = backup_db.main(["--db", str(db), "--out", str(tmp_path / "full.sqlite")])
+    assert full["ticks"] == 40 and read_game(tmp_path / "full.sqlite", t["game"]).status == "over"
+    assert len(read_game(tmp_path / "full.sqlite", t["game"])) == 40
+    before = (tmp_path / "mid.sqlite").read_bytes()
+    with pytest.raises(StorageError, match="mid.sqlite already exists; a backup never overwrites"):
+        backup(db, tmp_path / "mid.sqlite")
+    assert (tmp_path / "mid.sqlite").read_bytes() == before
+    with pytest.raises(StorageError, match="nope.sqlite: no such database"):
+        backup(tmp_path / "nope.sqlite", tmp_path / "x.sqlite")
+    (tmp_path / "junk.sqlite").write_bytes(b"not a database" * 100)
+    with pytest.raises(StorageError, match="junk.sqlite: not a usable SQLite database"):
+        backup(tmp_path / "junk.sqlite", tmp_path / "y.sqlite")
+    assert not (tmp_path / "y.sqlite").exists() and not (tmp_path / "y.sqlite.partial").exists()

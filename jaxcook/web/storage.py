@@ -23,6 +23,11 @@ games' rows, games that ended, queued events) in one transaction. With ``journal
 ``synchronous=NORMAL`` a committed tick survives the server being killed (SIGKILL); only a power cut or OS
 crash can lose the last transactions. Readers (exports, the admin view) open their own read-only
 connections: WAL lets them read while the server writes.
+
+:func:`backup` copies a database while the server runs (SQLite's online backup API, one read transaction: a
+consistent snapshot of everything committed when it began, the WAL's commits included), checks the copy and
+leaves it a single self-contained file; ``eval/backup_db.py`` is its command. Copying the ``.sqlite`` file
+alone with ``cp`` while the server runs is not a backup: the latest commits may still be in the ``-wal`` file.
 """
 
 from __future__ import annotations
@@ -31,6 +36,7 @@ import asyncio
 import concurrent.futures
 import hashlib
 import json
+import os
 import sqlite3
 import threading
 import time
@@ -95,6 +101,49 @@ def open_readonly(path: str | Path) -> sqlite3.Connection:
     con = sqlite3.connect(f"file:{path.resolve()}?mode=ro", uri=True, timeout=30.0)
     con.row_factory = sqlite3.Row
     return con
+
+
+def backup(db: str | Path, out: str | Path) -> dict[str, int]:
+    """Copy database ``db`` to the new file ``out`` while a server may be writing it (the online backup API,
+    in one step: a consistent snapshot), check the copy (``PRAGMA integrity_check``) and make it one file
+    (rollback journal, no ``-wal``). Never overwrites: ``out`` must not exist (written as ``out.partial``, then
+    renamed). Returns the rows per table of the copy."""
+    src, out = Path(db), Path(out)
+    if not src.is_file():
+        raise StorageError(f"{src}: no such database")
+    if out.exists():
+        raise StorageError(f"{out} already exists; a backup never overwrites a file (name a new one)")
+    if not out.parent.is_dir():
+        raise StorageError(f"{out.parent}: no such folder")
+    tmp = out.with_name(out.name + ".partial")
+    if tmp.exists():
+        tmp.unlink()  # a backup that stopped half-way: never a finished file
+    try:
+        con = sqlite3.connect(f"file:{src.resolve()}?mode=ro", uri=True, timeout=30.0)
+    except sqlite3.DatabaseError as e:
+        raise StorageError(f"{src}: cannot be opened ({e})") from None
+    dst = sqlite3.connect(tmp)
+    try:
+        try:
+            con.backup(dst)  # pages=-1: every page in one step, under one read transaction
+        except sqlite3.DatabaseError as e:
+            raise StorageError(f"{src}: not a usable SQLite database ({e})") from None
+        check = dst.execute("PRAGMA integrity_check").fetchone()[0]
+        if check != "ok":
+            raise StorageError(f"the copy of {src} fails SQLite's integrity check: {check}")
+        dst.execute("PRAGMA journal_mode=DELETE")
+        tables = [r[0] for r in dst.execute("SELECT name FROM sqlite_master WHERE type = 'table' AND name NOT LIKE "
+                                            "'sqlite_%' ORDER BY name")]
+        counts = {t: dst.execute(f'SELECT COUNT(*) FROM "{t}"').fetchone()[0] for t in tables}
+    except BaseException:
+        dst.close()
+        con.close()
+        tmp.unlink(missing_ok=True)
+        raise
+    dst.close()
+    con.close()
+    os.replace(tmp, out)
+    return counts
 
 
 def init_db(path: str | Path) -> None:
