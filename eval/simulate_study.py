@@ -29,6 +29,7 @@ from jaxcook.study.app import create_study_app
 from jaxcook.study.config import load_study
 from jaxcook.study.flow import study_partners
 from jaxcook.study.simulate import MOVES, SimulatedParticipant
+from jaxcook.web.app import GracefulServer
 from jaxcook.web.partners import load_partner
 from jaxcook.web.server import ServerConfig
 
@@ -63,7 +64,7 @@ def main(argv=None):
     config = ServerConfig(db=db, admin_token=secrets.token_urlsafe(24), partners=partners,
                           layouts=(study.game.layout,), open_play=False, buckets=(8,), warm_all=False)
     app = create_study_app(study, config, countdown_s=0.5)
-    server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=0, log_level="warning", lifespan="on",
+    server = GracefulServer(uvicorn.Config(app, host="127.0.0.1", port=0, log_level="warning", lifespan="on",
                                            ws_max_size=4096))
     thread = threading.Thread(target=server.run, daemon=True)
     t0 = time.time()

@@ -4,16 +4,19 @@ counterbalanced order, a questionnaire after each, the final questions, the comp
     python eval/study_server.py --study study.toml --db results/study/study.sqlite \\
         --admin-token-file ~/.study_admin_token
 
-then send participants to http://127.0.0.1:8000/study (a recruiting service's id arrives as ``?PROLIFIC_PID=``
-or ``?participant=``). The researcher signs in once at ``/admin?token=...`` (the token from the file or
-``$JAXCOOK_ADMIN_TOKEN``: it must be set, never made up) and follows the study at ``/study/admin`` (progress,
-games per agent and order row, exports, replays). The study file is checked whole and every agent loaded
-before the server listens: a bad file or a missing checkpoint stops here, naming the key.
+then send participants to http://127.0.0.1:8000/study (a recruiting service's URL parameters, ``[recruiting]``
+in the study file, Prolific's ``?PROLIFIC_PID=&STUDY_ID=&SESSION_ID=`` by default, are kept per participant).
+The researcher signs in once at ``/admin?token=...`` (the token from the file or ``$JAXCOOK_ADMIN_TOKEN``: it
+must be set, never made up) and follows the study at ``/study/admin`` (progress, outcomes, games per agent and
+order row, exports, replays). The study file is checked whole and every agent loaded before the server listens:
+a bad file or a missing checkpoint stops here, naming the key.
 
 The server binds to 127.0.0.1. Another address needs TLS (``--ssl-certfile``, ``--ssl-keyfile``) or
-``--insecure-public`` (e.g. behind a TLS-terminating proxy). Every tick, answer and move to a next stage is
-committed to ``--db`` as it happens; a restarted server resumes every participant where they were. Analyse
-with ``python eval/human_study.py --db DB --study study.toml``. See docs/human_study.md.
+``--insecure-public`` (e.g. behind a TLS-terminating proxy); ``--public-origin https://study.example.org`` names
+the address participants use (its Host and Origin pass the server's checks; docs/deploy/ has Caddy and nginx
+configs). Every tick, answer and move to a next stage is committed to ``--db`` as it happens; a restarted server
+resumes every participant where they were; back the database up while it runs with ``eval/backup_db.py``.
+Analyse with ``python eval/human_study.py --db DB --study study.toml``. See docs/human_study.md.
 """
 
 import argparse

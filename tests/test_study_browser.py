@@ -14,7 +14,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from study_helpers import live_study_server, write_study
+from study_helpers import ADMIN, live_study_server, write_study
 from test_study_process import _start
 from test_web_helpers import free_port, self_signed_cert, wait_until
 
@@ -255,3 +255,48 @@ def test_over_tls_at_its_public_name_the_page_keeps_the_recruiting_ids_and_recov
     rows = con.execute("SELECT external_id, params FROM study_participants").fetchall()
     con.close()
     assert [(e, json.loads(p)) for e, p in rows] == [("prolific-1", {"STUDY_ID": "study9", "SESSION_ID": "sess3"})]
+
+
+def test_declining_in_the_page_stores_nothing_and_the_admin_page_shows_each_outcome(browser, tmp_path):
+    extra = ('[completion.declined]\ncode = "NOCONSENT"\nredirect_url = "https://recruit.example/r?cc={code}&p='
+             '{participant}"\n')
+    db = tmp_path / "study.sqlite"
+    with live_study_server(tmp_path, db=db, extra=extra) as (url, app):
+        context = browser.new_context()
+        page = context.new_page()
+        try:
+            page.goto(f"{url}/study?PROLIFIC_PID=p-7")
+            wait_until(lambda: _study(page)["kind"] == "consent", what="the consent page")
+            page.click("#decline-button")  # no box to tick: declining needs nothing
+            wait_until(lambda: _study(page)["kind"] == "ended", what="the declined page")
+            assert page.evaluate("() => window.jaxcookStudy.outcome") == "declined"
+            assert page.text_content("#code") == "NOCONSENT" and page.is_visible("#completion-link")
+            assert page.get_attribute("#completion-link", "href") == "https://recruit.example/r?cc=NOCONSENT&p=p-7"
+            assert "Nothing about you was stored" in page.text_content("#debrief-text")
+            con = sqlite3.connect(db)
+            assert [con.execute(f"SELECT COUNT(*) FROM {t}").fetchone()[0] for t in (
+                "participants", "sessions", "events", "study_participants")] == [0, 0, 0, 0]
+            con.close()
+            # the admin page lists each participant's outcome: p-8 consents and goes away (timed out when p-10
+            # arrives an hour later), p-9 and p-10 are in progress
+            flow = app.state.flow
+            for pid in ("p-8", "p-9", "p-10"):
+                if pid == "p-10":
+                    flow.participants[min(flow.participants)].seen -= 3600.0
+                other = browser.new_context()
+                q = other.new_page()
+                q.goto(f"{url}/study?PROLIFIC_PID={pid}")
+                wait_until(lambda q=q: _study(q)["kind"] == "consent", what="the consent page")
+                q.check("#agree")
+                q.click("#consent-button")
+                wait_until(lambda q=q: _study(q)["kind"] == "instructions", what="the instructions")
+                other.close()
+            admin = page.context.new_page()
+            admin.goto(f"{url}/admin?token={ADMIN}")
+            admin.goto(f"{url}/study/admin")
+            cells = wait_until(lambda: admin.eval_on_selector_all(
+                "#participants tr", "rows => rows.map(r => [r.cells[1].textContent, r.cells[6].textContent])"),
+                what="the admin's participants table")
+            assert cells == [["p-8", "timed_out"], ["p-9", "(in progress)"], ["p-10", "(in progress)"]]
+        finally:
+            context.close()

@@ -26,7 +26,7 @@ from jaxcook.agents.networks import make_network
 from jaxcook.archetypes.playdata import STUDY_FEATURES
 from jaxcook.env import Overcooked, make_params
 from jaxcook.io.checkpoints import save_checkpoint
-from jaxcook.web.app import create_app
+from jaxcook.web.app import GracefulServer, create_app
 from jaxcook.web.games import GameConfig
 from jaxcook.web.partners import load_partner
 from jaxcook.web.server import ServerConfig
@@ -112,7 +112,7 @@ def live_server(config: ServerConfig):
 def live_app(app):
     """Serve ``app`` (a play server's or a study's) with uvicorn in a thread of this process: yields (url, app)."""
     port = free_port()
-    server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning", ws_max_size=4096,
+    server = GracefulServer(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning", ws_max_size=4096,
                                            ws="websockets-sansio",
                                            lifespan="on"))
     thread = threading.Thread(target=server.run, daemon=True)

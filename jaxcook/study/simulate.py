@@ -159,6 +159,8 @@ class SimulatedParticipant:
             self._wait(lambda: self.study()["stage"] != stage, "the answers to be taken")
         elif kind == "debrief":
             return True, page.evaluate("() => document.getElementById('code').textContent") or None
+        elif kind == "ended":  # left before the end (screened out, no partner, ...): that outcome's code
+            return True, page.evaluate("() => document.getElementById('code').textContent") or None
         elif kind == "expired":
             raise SimulationError("the study said this session expired")
         return False, None
