@@ -249,8 +249,9 @@ def _flood(port: int) -> None:
 def test_the_page_recovers_by_itself_when_the_server_is_killed_and_started_again(browser, tmp_path):
     """SIGKILL mid-game, then a new server on the same port and database: the page stops reconnecting by itself
     (the new server does not know the old game's token), says the game ended, and its *Play again* works the
-    first time. A flood is closed with 1008. Ctrl-C then ends the games with the final "over" (committed first)
-    before the 1012 close frame: the page says why, and so does a websocket client's last message."""
+    first time, as does *Play* on a page reloaded with the old token. A flood is closed with 1008. Ctrl-C then
+    ends the games with the final "over" (committed first) before the 1012 close frame: the page says why, and so
+    does a websocket client's last message."""
     port, db = free_port(), tmp_path / "games.sqlite"
     args = ("--tick-hz", "30", "--seconds", "60", "--countdown", "0.2", "--grace", "30")
     proc, url = start_server(port, db, *args)
@@ -258,6 +259,7 @@ def test_the_page_recovers_by_itself_when_the_server_is_killed_and_started_again
     try:
         page = open_page(browser, url, "partner=random&autostart=1")
         first = wait_status(page, "playing")["game"]
+        stale = page.evaluate("() => sessionStorage.getItem('jaxcook-token')")
         proc.send_signal(signal.SIGKILL)
         proc.wait(timeout=10)
         wait_status(page, "reconnecting", timeout=10)
@@ -268,6 +270,14 @@ def test_the_page_recovers_by_itself_when_the_server_is_killed_and_started_again
         page.click("#again")
         v = wait_status(page, "playing", timeout=30)
         assert v["game"] != first and page.text_content("#menu-error") == ""
+        # a page reloaded with the killed server's token still in its tab: its first Play works too
+        page.evaluate("(t) => sessionStorage.setItem('jaxcook-token', t)", stale)
+        page.goto(f"{url}/?partner=random")
+        wait_until(lambda: page.evaluate("() => Boolean(window.jaxcook && window.jaxcook.menu)"), what="the menu")
+        page.click("#play")
+        v = wait_status(page, "playing", timeout=30)
+        assert page.text_content("#menu-error") == "" and page.evaluate(
+            "() => sessionStorage.getItem('jaxcook-token')") not in (stale, None)
         assert page.errors == []
         _flood(port)
         play = _get(f"{url}/api/play", json.dumps({"partner": "random"}).encode())
