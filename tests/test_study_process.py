@@ -96,7 +96,12 @@ def _start(study: Path, db: Path, port: int, *args: str, tls=None):
         except (urllib.error.URLError, ConnectionError):
             return False
 
-    wait_until(up, timeout=180, what="the study server to start", every=0.2)
+    try:
+        wait_until(up, timeout=180, what="the study server to start", every=0.2)
+    except BaseException:  # never leave a server behind
+        proc.kill()
+        proc.wait()
+        raise
     return proc, url
 
 

@@ -51,7 +51,12 @@ def start_server(port: int, db: Path, *args: str) -> tuple[subprocess.Popen, str
                              "--buckets", "4", *args], cwd=ROOT, env=_env(), stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)
     url = f"http://127.0.0.1:{port}"
-    wait_until(lambda: _up(url) or proc.poll() is not None, timeout=120, what="the server", every=0.2)
+    try:
+        wait_until(lambda: _up(url) or proc.poll() is not None, timeout=120, what="the server", every=0.2)
+    except BaseException:  # never leave a server behind
+        proc.kill()
+        proc.wait()
+        raise
     if proc.poll() is not None:
         raise AssertionError(f"the play server exited: {proc.stdout.read()}")
     return proc, url
