@@ -613,3 +613,34 @@ def test_with_on_lobby_timeout_skip_the_person_goes_on_to_the_next_game(tmp_path
         p.play("game")
         st = p.wait_moved()
         assert st["stage"] == stage + 2 and st["kind"] in ("game", "final_questions")
+
+
+def test_a_database_from_before_outcomes_gets_the_new_columns_and_keeps_its_people(tmp_path):
+    """A study's database made before outcomes and recruiting parameters existed: opening it adds the columns
+    (empty); its participants resume, a dropped one as timed out."""
+    from jaxcook.web.storage import init_db
+
+    db = tmp_path / "study.sqlite"
+    init_db(db)
+    con = sqlite3.connect(db)
+    con.executescript("""
+        CREATE TABLE study_participants (
+            participant INTEGER PRIMARY KEY REFERENCES participants(id), study TEXT NOT NULL,
+            token_sha256 TEXT NOT NULL UNIQUE, row INTEGER NOT NULL, stage INTEGER NOT NULL, status TEXT NOT NULL,
+            practice_games INTEGER NOT NULL DEFAULT 0, external_id TEXT, created REAL NOT NULL, seen REAL NOT NULL,
+            completed REAL);
+        INSERT INTO participants (id, label, info, created) VALUES (1, 'test-study', '{}', 0),
+            (2, 'test-study', '{}', 0);
+        INSERT INTO study_participants VALUES (1, 'test-study', 'a', 0, 1, 'in_progress', 0, 'P1', 0, 0, NULL);
+        INSERT INTO study_participants VALUES (2, 'test-study', 'b', 1, 1, 'dropped', 0, 'P2', 0, 0, NULL);
+    """)
+    con.commit()
+    con.close()
+    with study_client(tmp_path, db=db) as c:
+        progress = c.get("/api/study/admin/progress", headers=ADMIN_H).json()["participants"]
+        assert [(p["external_id"], p["status"], p["outcome"], p["params"]) for p in progress] == [
+            ("P1", "in_progress", None, {}), ("P2", "dropped", "timed_out", {})]
+        people = list(csv.DictReader(io.StringIO(c.get("/api/study/admin/participants.csv", headers=ADMIN_H).text)))
+        assert [p["outcome"] for p in people] == ["", "timed_out"]
+        assert Person(c).consent(params={"STUDY_ID": "s"}).status_code == 200  # the new columns are written
+    assert db_rows(db, "SELECT params FROM study_participants WHERE participant = 3") == [('{"STUDY_ID": "s"}',)]
