@@ -34,8 +34,6 @@ from pathlib import Path
 
 import numpy as np
 
-from jaxcook.io.cli import run_script
-
 PEERS = ("py_pcha", "archetypes", "archetypax")
 
 
@@ -195,4 +193,9 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    run_script(main, compile_cache=False)  # it times compiles
+    if "--peer" in sys.argv:  # a peer's child runs in the peer's interpreter, where jaxcook is not installed
+        main()
+    else:
+        from jaxcook.io.cli import run_script
+
+        run_script(main, compile_cache=False)  # it times compiles
