@@ -1,15 +1,18 @@
 """The browser play server: people play with jaxcook agents (or each other) in real time, recorded like the
 2019 human data.
 
-    python eval/play_server.py --partner scripted                       # nothing to train first
+    python eval/play_server.py                                          # the zoo's agents: nothing to train first
+    python eval/play_server.py --partner zoo:ppo_bc/coordination_ring --partner scripted
     python eval/play_server.py --partner runs/selfplay_cramped_room     # a run of train/selfplay.py
     python eval/play_server.py --partner sp=runs/fcp_cramped_room --partner bc=runs/bc/cramped_room/train \\
         --partner aa=runs/coop_cramped/coop.json --partner random
 
-then open http://127.0.0.1:8000/ and play (arrow keys / WASD, space). Partners: ``random``, ``scripted[:EPS]``,
-a run directory (self-play, PPO_BC, FCP), a checkpoint file, a BC model directory, an AA agent's coop.json;
-``NAME=SPEC`` names one on the page's menu. "another person" on the menu pairs two browsers in a lobby.
-Every tick goes to ``--db`` (SQLite) as it happens; export with ``python eval/play_export.py``.
+then open http://127.0.0.1:8000/ and play (arrow keys / WASD, space). Partners: ``zoo:KIND/LAYOUT`` (a
+pretrained agent shipped with jaxcook, e.g. ``zoo:fcp/cramped_room``; with no ``--partner`` the server offers the
+zoo's FCP agent of every layout, the scripted cook and random), ``random``, ``scripted[:EPS]``, a run directory
+(self-play, PPO_BC, FCP), a checkpoint file, a BC model directory, an AA agent's coop.json; ``NAME=SPEC`` names
+one on the page's menu. "another person" on the menu pairs two browsers in a lobby. Every tick goes to ``--db``
+(SQLite) as it happens; export with ``python eval/play_export.py``.
 
 The server binds to 127.0.0.1 unless ``--host`` says otherwise. The admin view (games, replays) needs a
 token: ``--admin-token-file`` or ``$JAXCOOK_ADMIN_TOKEN``, else a random one is made and printed once as a
@@ -28,14 +31,15 @@ import uvicorn
 from jaxcook.io.cli import OneLineParser, batch_sizes, nonnegative_int, positive_float, run_script
 from jaxcook.web.app import LOOPBACK_NAMES, create_app, is_loopback
 from jaxcook.web.games import DEFAULT_BUCKETS, DEFAULT_TICK_HZ, DISCONNECT_POLICIES, GameConfig
-from jaxcook.web.partners import load_partner
+from jaxcook.web.partners import default_partners, load_partner
 from jaxcook.web.server import ServerConfig
 
 
 def parser() -> argparse.ArgumentParser:
     p = OneLineParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--partner", action="append", default=None, metavar="[NAME=]SPEC",
-                   help="an AI partner (repeat for a menu); default: scripted and random")
+                   help="an AI partner (repeat for a menu); default: the zoo's FCP agents (zoo:fcp/LAYOUT, every "
+                        "layout), scripted and random")
     p.add_argument("--layouts", nargs="+", default=None,
                    help="layouts served (default: the partners' training layouts, else cramped_room)")
     p.add_argument("--host", default="127.0.0.1", help="address to bind (default: %(default)s; anything else "
@@ -67,7 +71,7 @@ def parser() -> argparse.ArgumentParser:
 def main(argv=None):
     a = parser().parse_args(argv)
     logging.basicConfig(level=a.log_level.upper(), format="%(asctime)s %(name)s %(levelname)s %(message)s")
-    specs = a.partner or ["scripted", "random"]
+    specs = a.partner or default_partners()
     partners = []
     for spec in specs:
         name, sep, rest = spec.partition("=")

@@ -14,6 +14,7 @@ a one-line description for the page. Accepted:
 ``runs/bc/cramped_room/train``         a BC model directory of ``train/bc.py`` (``model.ckpt``), played with
                                        the reference's "unstuck" rule
 ``runs/coop/coop.json`` (or its dir)   the AA agent of ``train/coop.py`` (its carry is kept per game)
+``zoo:fcp/cramped_room``               a pretrained agent shipped with jaxcook (:mod:`jaxcook.zoo`)
 =====================================  ==================================================================
 
 A spec that cannot be used raises :class:`PartnerError` naming the spec and the problem.
@@ -35,6 +36,10 @@ from jaxcook.archetypes.coop import load_aa_agent
 from jaxcook.env.layouts import LayoutError, canonical_name
 from jaxcook.human.bc import load_bc
 from jaxcook.io.checkpoints import CheckpointError, read_metadata
+from jaxcook.zoo import PREFIX as ZOO_PREFIX
+from jaxcook.zoo import ZooError
+from jaxcook.zoo import list_agents as zoo_agents
+from jaxcook.zoo import load as load_zoo
 
 #: the seat name of a person (a "partner" that is not a policy)
 HUMAN = "human"
@@ -103,11 +108,31 @@ def _from_coop(path: Path, name: str, spec: str, aa_rule: str) -> Partner:
     return Partner(name, "aa", agent, params, canonical_name(layout), desc, spec)
 
 
+def _from_zoo(spec: str, name: str | None) -> Partner:
+    try:
+        agent = load_zoo(spec)
+    except ZooError as e:
+        raise PartnerError(f"--partner {spec}: {e}") from None
+    kind = "bc" if isinstance(agent.policy, BCPolicy) else "ppo"
+    score = agent.card.get("scores", {})
+    extra = f"; self-play {score['self_play']:.0f}" if score.get("self_play") is not None else ""
+    return Partner(name or agent.name.replace("/", "_"), kind, agent.policy, agent.params, agent.layout,
+                   f"zoo agent: {agent.description} ({agent.layout}{extra})", spec)
+
+
+def default_partners() -> list[str]:
+    """What the play server offers when no ``--partner`` is given: the zoo's FCP agent of every layout it holds,
+    then the scripted cook and random."""
+    return [f"{ZOO_PREFIX}{n}" for n in zoo_agents() if n.startswith("fcp/")] + ["scripted", "random"]
+
+
 def load_partner(spec: str, name: str | None = None, aa_rule: str = "sample") -> Partner:
     """A :class:`Partner` from an operator's spec (see the module docstring); ``name`` defaults to a short
     name derived from the spec."""
     if not isinstance(spec, str) or not spec:
         raise PartnerError("a partner spec must be a non-empty string")
+    if spec.startswith(ZOO_PREFIX):
+        return _from_zoo(spec, name)
     head, _, arg = spec.partition(":")
     if head == "random" and not arg:
         return Partner(name or "random", "random", RandomPolicy(), (), None, "uniformly random moves", spec)
@@ -142,4 +167,5 @@ def load_partner(spec: str, name: str | None = None, aa_rule: str = "sample") ->
         if isinstance(e, PartnerError):
             raise
         raise PartnerError(f"--partner {spec}: {e}") from None
-    raise PartnerError(f"--partner {spec}: no such file or directory, and not 'random' or 'scripted[:EPS]'")
+    raise PartnerError(f"--partner {spec}: no such file or directory, and not 'random', 'scripted[:EPS]' or "
+                       f"'{ZOO_PREFIX}KIND/LAYOUT'")

@@ -1,0 +1,84 @@
+"""The zoo (``jaxcook.zoo``): every shipped agent loads, its card describes its own checkpoint, and the card's
+numbers replay from the checkpoint (a chunk of its games, exactly); bad names and foreign layouts are refused
+with a line that says what exists; ``zoo:`` works wherever a partner spec goes."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+
+import numpy as np
+import pytest
+
+from jaxcook import zoo
+from jaxcook.agents.policy import BCPolicy, NetworkPolicy
+from jaxcook.io.checkpoints import read_metadata
+from jaxcook.web.partners import PartnerError, default_partners, load_partner
+from jaxcook.zoo.build import CHUNK, replay_chunk
+from jaxcook.zoo.recipe import KINDS, RECIPES
+
+AGENTS = zoo.list_agents()
+LAYOUTS = sorted({n.split("/")[1] for n in AGENTS})
+
+
+def test_the_zoo_ships_agents_with_cards():
+    assert AGENTS, "the zoo is empty (python train/zoo.py)"
+    assert "fcp/cramped_room" in AGENTS
+    for name in AGENTS:
+        kind, layout = name.split("/")
+        assert kind in KINDS and layout in RECIPES
+        d = zoo.ZOO_DIR / kind / layout
+        card = json.loads((d / "card.json").read_text())
+        assert card["name"] == name and card["layout"] == layout and (d / "card.md").is_file()
+        assert card["sha256"] == hashlib.sha256((d / "agent.ckpt").read_bytes()).hexdigest(), name
+        assert read_metadata(d / "agent.ckpt")["layout"] == layout
+        assert card["command"].startswith("python train/") and card["commit"] and card["env"]["horizon"] == 400
+        s = card["scores"]
+        for pair in s["pairs"].values():  # the headline numbers are the means of the games the card lists
+            games = np.asarray(pair["games"])
+            assert games.shape == (s["games_per_seating"] // CHUNK, 2, CHUNK)
+            assert pair["mean"] == pytest.approx(games.mean()) and pair["seat1"] == pytest.approx(games[:, 1].mean())
+        assert s["self_play"] == s["pairs"][name]["mean"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("layout", LAYOUTS)
+def test_each_cards_numbers_replay_from_its_checkpoint(layout):
+    """Chunk 0 (8 games in each seat) of each agent's self-play games, and of the FCP agent's with H_proxy, replayed
+    from the shipped checkpoints: the returns the card lists, game for game (three compiled game loops a layout:
+    network + network, BC + BC, network + BC)."""
+    agents = {n.split("/")[0]: zoo.load(n) for n in AGENTS if n.endswith("/" + layout)}
+    for kind, agent in agents.items():
+        pairs = agent.card["scores"]["pairs"]
+        partners = [kind] + (["h_proxy"] if kind == "fcp" and "h_proxy" in agents else [])
+        for other in partners:
+            got = replay_chunk(agent, agents[other], agent.card["scores"]["seed"], 0)
+            np.testing.assert_array_equal(got, np.asarray(pairs[f"{other}/{layout}"]["games"][0]),
+                                          err_msg=f"{kind} with {other} on {layout}")
+
+
+def test_loading_and_refusals():
+    a = zoo.load("zoo:fcp/cramped_room")
+    assert a.kind == "fcp" and a.layout == "cramped_room" and isinstance(a.policy, NetworkPolicy)
+    assert zoo.load("fcp/simple", layout="cramped_room").name == "fcp/cramped_room"  # either naming scheme
+    if "h_proxy/cramped_room" in AGENTS:
+        assert isinstance(zoo.load("h_proxy/cramped_room").policy, BCPolicy)
+    with pytest.raises(zoo.ZooError, match=r"no kind 'wizard'.*the zoo holds \[.*'fcp/cramped_room'"):
+        zoo.load("zoo:wizard/cramped_room")
+    with pytest.raises(zoo.ZooError, match=r"no fcp agent for layout 'nowhere'; the zoo holds"):
+        zoo.load("zoo:fcp/nowhere")
+    with pytest.raises(zoo.ZooError, match="a zoo name is KIND/LAYOUT"):
+        zoo.load("zoo:fcp")
+    with pytest.raises(zoo.ZooError, match="was trained on cramped_room, not counter_circuit; it plays only its own"):
+        zoo.load("zoo:fcp/cramped_room", layout="counter_circuit")
+
+
+def test_zoo_is_a_partner_spec_and_the_play_servers_default():
+    p = load_partner("zoo:fcp/cramped_room")
+    assert p.layout == "cramped_room" and p.kind == "ppo" and "zoo agent" in p.description
+    assert load_partner("zoo:fcp/cramped_room", name="coach").name == "coach"
+    with pytest.raises(PartnerError, match=r"--partner zoo:fcp/mars: .*the zoo holds"):
+        load_partner("zoo:fcp/mars")
+    specs = default_partners()
+    assert specs[-2:] == ["scripted", "random"]
+    assert specs[:-2] == [f"zoo:{n}" for n in AGENTS if n.startswith("fcp/")]
