@@ -42,8 +42,8 @@ def _ckpt(path: Path) -> Path:
 @pytest.fixture
 def project(tmp_path):
     """A project folder with the example study file and stand-ins for the runs it names."""
-    models = [_ckpt(tmp_path / f"runs/coop_cramped_spmix/archetype{k}/population/seed0_ckpt3.ckpt") for k in range(3)]
-    (tmp_path / "runs/coop_cramped_spmix/coop.json").write_text(json.dumps(
+    models = [_ckpt(tmp_path / f"runs/coop_cramped_room/archetype{k}/population/seed0_ckpt3.ckpt") for k in range(3)]
+    (tmp_path / "runs/coop_cramped_room/coop.json").write_text(json.dumps(
         {"archetypes": [[0.0] * 4] * 3, "models": [{"archetype": k, "model": str(m)} for k, m in enumerate(models)]}))
     _ckpt(tmp_path / "runs/fcp_cramped_room/stage1/population/seed0_ckpt4.ckpt")
     _ckpt(tmp_path / "runs/hp/cramped_room/ppo_bc_spmix/population/seed0_ckpt2.ckpt")
@@ -62,7 +62,7 @@ def test_the_example_study_loads_whole(project):
         "aa-study", "cramped_room", 30.0, 6.67, 200)
     assert s.agent_names == ("AA", "SelfPlay", "HumanTrained", "Random")
     assert [a.kind for a in s.agents] == ["aa", "run", "run", "random"]
-    assert s.agent("AA").spec == str(project / "runs/coop_cramped_spmix/coop.json")
+    assert s.agent("AA").spec == str(project / "runs/coop_cramped_room/coop.json")
     assert s.agent("Random").spec == "random"
     assert s.labels["AA"] == "Blue partner" and len(set(s.labels.values())) == 4
     assert (s.practice.partner.spec, s.practice.max_games, s.practice.min_games, s.practice.steps) == (
@@ -229,7 +229,7 @@ def test_more_bad_sources_and_completion(project, example_data):
     (project / "bad.json").write_text(json.dumps({"archetypes": []}))
     with pytest.raises(StudyError, match=r"agents\[0\].source: .*bad.json is not a coop.json"):
         parse_study(_set(example_data, "agents.0.source", "bad.json"), project / "study.toml")
-    coop = project / "runs/coop_cramped_spmix/coop.json"
+    coop = project / "runs/coop_cramped_room/coop.json"
     d = json.loads(coop.read_text())
     d["models"][1]["model"] = str(project / "gone.ckpt")
     coop.write_text(json.dumps(d))
@@ -284,8 +284,8 @@ def test_every_kind_of_source_is_found_without_loading(project):
     root = project
     assert source_kind("random", root) == ("random", "random")
     assert source_kind("scripted:0.05", root) == ("scripted", "scripted:0.05")
-    assert source_kind("runs/coop_cramped_spmix/coop.json", root)[0] == "aa"
-    assert source_kind("runs/coop_cramped_spmix", root)[0] == "aa"
+    assert source_kind("runs/coop_cramped_room/coop.json", root)[0] == "aa"
+    assert source_kind("runs/coop_cramped_room", root)[0] == "aa"
     assert source_kind("runs/fcp_cramped_room/stage1", root)[0] == "run"
     ck = "runs/fcp_cramped_room/stage1/population/seed0_ckpt4.ckpt"
     assert source_kind(ck, root) == ("checkpoint", str(root / ck))
