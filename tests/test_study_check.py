@@ -82,19 +82,38 @@ def test_config_changes_name_the_field():
     assert config_changes(a, b) == ["PPO_SP: gamma 0.97 -> 0.99"]
 
 
-def test_the_check_fails_loudly_on_drift(tmp_path, capsys):
+def test_the_check_fails_loudly_on_drift(tmp_path, capsys, monkeypatch):
     script = load_script("benchmarks/study_check.py")
-    recorded = json.loads((REPO / script.STUDIES["styles"][2][0][1]).read_text())
+    recorded = _styles_results()
+    ref = tmp_path / "recorded.json"
+    ref.write_text(json.dumps(recorded))
+    page, blocks, files = script.STUDIES["styles"]
+    monkeypatch.setitem(script.STUDIES, "styles", (page, blocks, [(files[0][0], str(ref), "styles")]))
     same = tmp_path / "same.json"
     same.write_text(json.dumps(recorded))
     script.main(["styles", "--fresh", str(same)])
     assert "all numbers within the noise band" in capsys.readouterr().out
     drifted = copy.deepcopy(recorded)
-    name = next(iter(drifted["results"]))
-    m, se = drifted["results"][name]["H_proxy"]
-    drifted["results"][name]["H_proxy"] = [m + 30.0, se]
+    drifted["results"]["PPO_SP"]["H_proxy"] = [109.0 + 30.0, 2.6]
+    drifted["provenance"]["runs"]["PPO_SP"]["config"]["gamma"] = 0.99
     (tmp_path / "drift.json").write_text(json.dumps(drifted))
     with pytest.raises(SystemExit, match="DRIFT: 1 number"):
         script.main(["styles", "--fresh", str(tmp_path / "drift.json")])
     out = capsys.readouterr().out
-    assert f"{name} | H_proxy" in out and "DRIFT" in out
+    assert "PPO_SP | H_proxy" in out and "+30.0" in out and "DRIFT" in out
+    assert "config changed: PPO_SP: gamma 0.97 -> 0.99" in out
+    with pytest.raises(SystemExit, match="takes 1 file"):
+        script.main(["styles", "--fresh", str(same), str(same)])
+
+
+def test_the_recorded_results_the_pages_cite_exist_and_carry_provenance():
+    script = load_script("benchmarks/study_check.py")
+    for study, (page, _, files) in script.STUDIES.items():
+        for _, recorded, kind in files:
+            path = REPO / recorded
+            if not path.exists():
+                pytest.skip(f"{recorded} not recorded yet")
+            data = json.loads(path.read_text())
+            assert numbers(kind, data), recorded
+            assert len(data["provenance"]["commit"]) == 40, recorded
+            assert recorded in (REPO / "docs" / page).read_text(), f"docs/{page} does not cite {recorded}"
