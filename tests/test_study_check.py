@@ -108,7 +108,7 @@ def test_the_check_fails_loudly_on_drift(tmp_path, capsys, monkeypatch):
 
 def test_the_recorded_results_the_pages_cite_exist_and_carry_provenance():
     script = load_script("benchmarks/study_check.py")
-    for study, (page, _, files) in script.STUDIES.items():
+    for page, _, files in script.STUDIES.values():
         for _, recorded, kind in files:
             path = REPO / recorded
             if not path.exists():
