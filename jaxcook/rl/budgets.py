@@ -2,10 +2,12 @@
 defaults, used by ``train/selfplay.py`` and ``train/ppo_bc.py`` when the command names no budget.
 
 The trainer's defaults (``PPOConfig``: 500k env steps, the shaped reward over those 500k) were swept on
-cramped_room only. On the 2019 comparison's other layouts, runs with today's defaults were measured
-(docs/human_data.md): asymmetric_advantages and coordination_ring reach the self-play returns of the earlier,
-longer runs within 500k, forced_coordination and counter_circuit do not, so they train longer here, with the
-shaped reward scheduled over the whole run as the default does.
+cramped_room only. Self-play with them on the 2019 comparison's other layouts (3 seeds, 2026-12-23; final
+self-play evaluation, mean over seeds, beside the earlier defaults' longer runs of docs/human_data.md):
+asymmetric_advantages 406.5 (480 / 260 / 479; earlier 453.0 at 5M), coordination_ring 239.8 (earlier 239.5 at
+3M): no entry; forced_coordination 113.5 at 500k (earlier 229.2 at 3M) but 260.0 at 1.5M with the shaped reward
+over the run: the entry below. counter_circuit: 0.0 on all 3 seeds at 500k (earlier 100.0 at 4M, entropy 0.02);
+its budget is still being measured and has no entry yet.
 """
 
 from __future__ import annotations
