@@ -269,8 +269,8 @@ def test_the_aa_agents_memory_is_kept_per_game_and_reset_for_a_new_one(mixed_eng
             arena.set_key(slot, 0, int(rng.integers(6)), None, 0.0)
         arena.run(*arena.snapshot())
     c = aa_carry()
-    # the study's rule draws a model each step: every AA game switched; the BC game's AA row never moved
-    assert (c.switches[:3] > 0).all() and c.switches[bc] == 0
+    # every AA game counted its 40 steps of model use; the BC game's AA row never moved
+    assert (c.usage[:3].sum(1) == 40).all() and c.usage[bc].sum() == 0
     hist = jax.tree.map(np.asarray, arena.carries[3])  # the BC partner's unstuck history advanced in its slot only
     assert hist.count[bc] == 4 and hist.count[0] == 0
     arena.remove(1)
@@ -278,4 +278,4 @@ def test_the_aa_agents_memory_is_kept_per_game_and_reset_for_a_new_one(mixed_eng
     arena.active[[0, 2, 3]] = False
     arena.run(*arena.snapshot())
     fresh = aa_carry()
-    assert fresh.switches[1] == 0 and fresh.switches[0] == c.switches[0]  # reset there, kept where paused
+    assert fresh.usage[1].sum() == 1 and (fresh.usage[0] == c.usage[0]).all()  # reset there, kept where paused

@@ -23,6 +23,8 @@ import numpy as np
 
 from jaxcook.agents.play import over_pairs, play_with_stats
 from jaxcook.archetypes.agent import AAAgent
+from jaxcook.archetypes.playdata import study_features
+from jaxcook.solvers.simplex import simplex_lstsq
 
 
 def _size(params) -> int:
@@ -148,9 +150,6 @@ def partner_weights(env_params, generalist, generalist_params, partner_groups: d
     """{group: float64 [P, K]}: each partner's archetype weights as an agent that plays well sees them: the partner's
     study features in ``games`` full games (each seat) with the ``generalist`` (one member, params unstacked),
     aligned exactly against ``archetypes`` per game, averaged. What the oracle of :func:`diagnose` knows."""
-    from jaxcook.archetypes.playdata import study_features
-    from jaxcook.solvers.simplex import simplex_lstsq
-
     gp = jax.tree.map(lambda x: jnp.asarray(x)[None], generalist_params)
     out = {}
     for name, (policy, params) in partner_groups.items():
