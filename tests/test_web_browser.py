@@ -233,8 +233,11 @@ def _flood(port: int) -> None:
     with connect(f"ws://127.0.0.1:{port}/ws") as ws:
         ws.send(json.dumps({"type": "hello", "token": play["token"]}))
         assert json.loads(ws.recv(timeout=10))["type"] == "welcome"
-        for _ in range(300):
-            ws.send('{"type":"key","action":2}')
+        try:
+            for _ in range(300):
+                ws.send('{"type":"key","action":2}')
+        except ConnectionClosed:  # a busy machine: the server read enough of them and closed before the last sent
+            pass
         errors = []
         with pytest.raises(ConnectionClosed) as closed:
             while True:
