@@ -38,6 +38,18 @@ def browser():
         b.close()
 
 
+
+def _consent_to_practice(page, url: str) -> None:
+    """Open the study at ``url``, agree, read the instructions and leave practice (min_games = 0)."""
+    page.goto(url)
+    wait_until(lambda: _study(page)["kind"] == "consent", what="the consent page")
+    page.check("#agree")
+    page.click("#consent-button")
+    wait_until(lambda: _study(page)["kind"] == "instructions", what="the instructions")
+    page.click("#instructions-next")
+    wait_until(lambda: _study(page)["kind"] == "practice", what="practice")
+    page.click("#practice-ready")
+
 def test_two_simulated_participants_take_the_study_and_the_analysis_reads_the_database(browser, tmp_path):
     db = tmp_path / "study.sqlite"
     with live_study_server(tmp_path, db=db, steps=60, tick_hz=30.0) as (url, app):
@@ -162,14 +174,7 @@ def test_the_questionnaire_cannot_be_skipped_in_the_page(browser, tmp_path):
         context = browser.new_context()
         page = context.new_page()
         try:
-            page.goto(f"{url}/study")
-            wait_until(lambda: _study(page)["kind"] == "consent", what="the consent page")
-            page.check("#agree")
-            page.click("#consent-button")
-            wait_until(lambda: _study(page)["kind"] == "instructions", what="the instructions")
-            page.click("#instructions-next")
-            wait_until(lambda: _study(page)["kind"] == "practice", what="practice")
-            page.click("#practice-ready")  # min_games = 0: straight on
+            _consent_to_practice(page, f"{url}/study")  # min_games = 0: straight on
             wait_until(lambda: _study(page)["kind"] == "game", what="the first game")
             page.click("#game-start")
             wait_until(lambda: _study(page)["kind"] == "game_questions", timeout=30, what="the questionnaire")
@@ -221,14 +226,7 @@ def test_over_tls_at_its_public_name_the_page_keeps_the_recruiting_ids_and_recov
         page = context.new_page()
         errors = []
         page.on("pageerror", lambda e: errors.append(str(e)))
-        page.goto(f"{public}/study?PROLIFIC_PID=prolific-1&STUDY_ID=study9&SESSION_ID=sess3")
-        wait_until(lambda: _study(page)["kind"] == "consent", what="the consent page")
-        page.check("#agree")
-        page.click("#consent-button")
-        wait_until(lambda: _study(page)["kind"] == "instructions", what="the instructions")
-        page.click("#instructions-next")
-        wait_until(lambda: _study(page)["kind"] == "practice", what="practice")
-        page.click("#practice-ready")
+        _consent_to_practice(page, f"{public}/study?PROLIFIC_PID=prolific-1&STUDY_ID=study9&SESSION_ID=sess3")
         wait_until(lambda: _study(page)["kind"] == "game", what="the first game")
         page.click("#game-start")
         first = wait_until(lambda: (g := _game(page))["status"] == "playing" and g["step"] > 5 and g,

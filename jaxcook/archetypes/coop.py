@@ -8,7 +8,6 @@ in the units the archetypes were fitted in (the data divided by their overall RM
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 from collections.abc import Sequence
 from pathlib import Path
@@ -24,7 +23,7 @@ from jaxcook.archetypes.agent import DEFAULT_RULE, AAAgent, AAParams
 from jaxcook.archetypes.playdata import study_features
 from jaxcook.env import make_params
 from jaxcook.human.bc import load_bc
-from jaxcook.io.checkpoints import read_metadata
+from jaxcook.io.checkpoints import file_digest, read_metadata
 from jaxcook.io.tables import load_table
 from jaxcook.rl.ppo import PartnerSpec, seated
 from jaxcook.rl.runs import train_population
@@ -244,8 +243,8 @@ def train_coop_models(population_dir: str | Path, archetypes_path: str | Path, p
            "playdata": str(playdata_path), "init": str(init_path), "bc": None if bc is None else str(bc),
            "recipe": dataclasses.asdict(recipe), "human_archetype": None if hpoint is None else k_arch,
            "member_weights": weights.tolist(), "models": []}
-    bc_info = None if bc is None else {"path": str(bc), "sha256": _digest(bc)}
-    init_info = {"path": str(init_path), "sha256": _digest(init_path)}
+    bc_info = None if bc is None else {"path": str(bc), "sha256": file_digest(bc)}
+    init_info = {"path": str(init_path), "sha256": file_digest(init_path)}
     for name, k, probs, share, model_config in plans:
         partner, params, desc = _pool(net, pmeta["obs"], stacked, bc_model, probs, share, config.num_envs)
         seat_names = ("seat 0", "seat 1", "either seat")
@@ -263,10 +262,6 @@ def train_coop_models(population_dir: str | Path, archetypes_path: str | Path, p
                               "final_return_with_partners": float(res.metrics["episode_return"][0, -1])})
     (run_dir / "coop.json").write_text(json.dumps(out, indent=1))
     return out
-
-
-def _digest(path) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
 
 
 def load_aa_agent(coop_json: str | Path, rule: str = DEFAULT_RULE, **options):

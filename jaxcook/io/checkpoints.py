@@ -129,3 +129,9 @@ def load_checkpoint(path: str | Path, template: Any = None, expect: Mapping[str,
 
 def _jsonable_eq(a, b) -> bool:
     return json.loads(json.dumps(a, default=_jsonable)) == json.loads(json.dumps(b, default=_jsonable))
+
+
+def file_digest(path) -> str:
+    """The first 16 hex digits of a file's SHA-256: what a run records of the files it trained with (BC partners, a
+    warm start), so a resume with other files is refused."""
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]

@@ -8,7 +8,6 @@ warm-up (``PPOConfig.self_play_mix``) lets the learner partner itself early on, 
 
 from __future__ import annotations
 
-import hashlib
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -18,6 +17,7 @@ import jax.numpy as jnp
 from jaxcook.agents.policy import BCPolicy
 from jaxcook.env.layouts import canonical_name
 from jaxcook.human.bc import load_bc
+from jaxcook.io.checkpoints import file_digest
 from jaxcook.rl.ppo import PartnerSpec, PPOConfig
 from jaxcook.rl.runs import RunError, RunResult, train_population
 
@@ -34,7 +34,7 @@ def bc_partners(paths: Sequence[str | Path], layout: str, stuck_time: int = 3) -
     params = jax.tree.map(lambda *x: jnp.stack(x), *[p for _, p, _ in loaded])
     policy = BCPolicy(network, obs=meta["obs"], stuck_time=stuck_time)
     info = {"policy": "bc", "stuck_time": stuck_time,
-            "models": [{"path": str(p), "sha256": hashlib.sha256(Path(p).read_bytes()).hexdigest()[:16]}
+            "models": [{"path": str(p), "sha256": file_digest(p)}
                        for p in paths]}
     return PartnerSpec(policy=policy, size=len(paths)), params, info
 
