@@ -113,7 +113,8 @@ def main(argv=None):
         else:  # cooperative models trained before the warm start: the first self-play agent sees the partners
             gen, gen_params = agents["PPO_SP"]
         weights = partner_weights(env_params, gen, jax.tree.map(lambda x: x[0], gen_params), groups,
-                                  np.asarray(coop["archetypes"]), jax.random.PRNGKey(a.seed + 2))
+                                  np.asarray(coop["archetypes"]), jax.random.PRNGKey(a.seed + 2),
+                                  stays=coop.get("archetype_stays"))
         aa_names = [n for n in agents if n.startswith("AA (")]
         res["diagnosis"] = diagnose(res, weights, models, aa_names)
         res["partner_weights"] = {g: w.tolist() for g, w in weights.items()}

@@ -307,3 +307,34 @@ def test_diagnosis_scores_each_model_the_oracle_and_the_rules_choice():
     assert row["aa"]["AA (mix)"]["with_oracle_model"] == pytest.approx((0.9 + 0.7) / 2)
     text = format_diagnosis(d, models)
     assert "| g | 8.0 | **14.0** | 16.0 (1, 1) | (mix) 15.0 (80%) |" in text
+
+
+def test_the_stay_feature_counts_the_partners_stays_in_the_game_loop_and_finds_human_like_partners():
+    from jaxcook.agents.play import play_with_stats
+    from jaxcook.agents.policy import NetworkPolicy, observe_step
+
+    human = np.array([[0.5, 5.0, 0.5, 0.5]])
+    agent, params = make_aa_agent(_OneActionNet(), "featurized96", _models(4), np.concatenate([ARCHETYPES, human]),
+                                  stays=[20.0, 20.0, 20.0, 200.0])
+    assert params.projector.archetypes.shape == (4, 5)
+    # by hand: the partner is the other seat's player
+    carry = agent.init_carry(2)
+    joint = jnp.array([[0, 4], [4, 4]], jnp.int32)
+    assert observe_step(agent, carry, joint, jnp.array([0, 1])).stays.tolist() == [1, 1]
+    moved = jnp.array([[4, 0], [0, 4]], jnp.int32)
+    assert observe_step(agent, carry, moved, jnp.array([0, 1])).stays.tolist() == [0, 0]
+    assert observe_step(NetworkPolicy(_OneActionNet(), "featurized96"), (), joint, jnp.array([0, 1])) == ()
+    # in the game loop: a partner that always stands still is counted every step and placed on the human archetype;
+    # one that always moves is not
+    env_params = make_params("cramped_room", cook_time=3)
+    partner = NetworkPolicy(_OneActionNet(), "featurized96")
+    pp = jnp.asarray(np.where(np.arange(6)[None] == np.array([[4], [0]]), 30.0, 0.0), jnp.float32)  # STAY; UP
+    carry = jax.jit(jax.vmap(lambda p: play_with_stats(env_params, agent, params, partner, p, jax.random.PRNGKey(0),
+                                                       3, 1, 60)[2]))(pp)
+    assert carry.stays.tolist() == [[60] * 3, [0] * 3]
+    assert float(carry.weights[0, :, 3].min()) > 0.99 and float(carry.weights[1, :, 3].max()) < 0.01
+    with pytest.raises(ValueError, match="pass stays"):
+        agent.alignment(params, jax.tree.map(lambda x: x[None], Overcooked().reset(
+            jax.random.PRNGKey(0), env_params)[1]), jnp.zeros((1,), jnp.int32))
+    with pytest.raises(ValueError, match="stays must be 4 nonnegative counts"):
+        make_aa_agent(_OneActionNet(), "featurized96", _models(4), np.concatenate([ARCHETYPES, human]), stays=[1, 2])

@@ -264,13 +264,18 @@ def test_the_aa_agents_memory_is_kept_per_game_and_reset_for_a_new_one(mixed_eng
     bc = arena.add("bc", LAYOUT, "2019", 20, 200, "bc", 1)
     aa_carry = lambda: jax.tree.map(np.asarray, arena.carries[4])  # noqa: E731
     rng = np.random.default_rng(1)
+    stays = np.zeros(3, int)
     for _ in range(40):
         for slot in range(3):
-            arena.set_key(slot, 0, int(rng.integers(6)), None, 0.0)
+            key = int(rng.integers(6))
+            stays[slot] += key == Action.STAY
+            arena.set_key(slot, 0, key, None, 0.0)
         arena.run(*arena.snapshot())
     c = aa_carry()
     # every AA game counted its 40 steps of model use; the BC game's AA row never moved
     assert (c.usage[:3].sum(1) == 40).all() and c.usage[bc].sum() == 0
+    # and saw its person's actions: each STAY counted (the alignment's fifth feature)
+    assert c.stays[:3].tolist() == stays.tolist() and c.stays[bc] == 0
     hist = jax.tree.map(np.asarray, arena.carries[3])  # the BC partner's unstuck history advanced in its slot only
     assert hist.count[bc] == 4 and hist.count[0] == 0
     arena.remove(1)

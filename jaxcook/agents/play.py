@@ -12,7 +12,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxcook.agents.policy import NetworkPolicy, Policy
+from jaxcook.agents.policy import NetworkPolicy, Policy, observe_step
 from jaxcook.env import EnvParams, Overcooked
 from jaxcook.env.types import State
 
@@ -56,6 +56,7 @@ def play_with_stats(params: EnvParams, policy_a: Policy, params_a, policy_b: Pol
         act_a, ca = policy_a.act(params_a, oa, state, seats_a, ca, ka, params)
         act_b, cb = policy_b.act(params_b, ob, state, seats_b, cb, kb, params)
         joint = jnp.where(seat_a == 0, jnp.stack([act_a, act_b], -1), jnp.stack([act_b, act_a], -1))
+        ca, cb = observe_step(policy_a, ca, joint, seats_a), observe_step(policy_b, cb, joint, seats_b)
         new, info = jax.vmap(env.step_env, in_axes=(0, 0, None))(state, joint.astype(jnp.int32), params)
         moved = jnp.any(jnp.take(new.pos, seat_a, axis=1) != jnp.take(state.pos, seat_a, axis=1), axis=-1)
         is_move = act_a < 4

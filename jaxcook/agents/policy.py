@@ -8,6 +8,7 @@ batched over ``B`` games:
 
     carry = policy.init_carry(B)
     action, carry = policy.act(params, obs, state, seat, carry, key, env_params)
+    carry = observe_step(policy, carry, joint, seat)   # after the step: the joint action applied [B, 2]
     carry = policy.reset(carry, done)          # at episode boundaries: fresh memory where done
 
 ``obs`` is the ``[B, ...]`` observation named by ``policy.obs`` for the policy's own seat (``None`` when
@@ -37,6 +38,14 @@ class Policy(Protocol):
     def act(self, params, obs, state: State, seat: jax.Array, carry, key: jax.Array, env_params: EnvParams): ...
 
     def reset(self, carry, done: jax.Array): ...
+
+
+def observe_step(policy, carry, joint: jax.Array, seat: jax.Array):
+    """The policy's carry after a step whose joint action (int32 ``[B, 2]``, by seat) was ``joint``: a policy
+    that remembers what its partner did has an ``observe(carry, joint, seat) -> carry`` method (the AA agent
+    counts its partner's STAY actions); the others keep their carry. Every game loop calls this after the step."""
+    fn = getattr(policy, "observe", None)
+    return carry if fn is None else fn(carry, joint, seat)
 
 
 def _reset_where(init, carry, done):
@@ -222,6 +231,9 @@ class PoolPolicy:
             actions.append(a)
             carries.append(c)
         return jnp.stack(actions)[params.which], tuple(carries)
+
+    def observe(self, carry, joint, seat):
+        return tuple(observe_step(p, c, joint, seat) for p, c in zip(self.policies, carry))
 
     def reset(self, carry, done):
         return tuple(p.reset(c, done) for p, c in zip(self.policies, carry))

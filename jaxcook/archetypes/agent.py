@@ -4,7 +4,12 @@ the partner's alignment to the archetypes.
 Each step the agent reads its partner's per-episode event counters (the simulator's event log,
 :attr:`State.event_counts`), turns them into the study's features (:mod:`jaxcook.archetypes.playdata`), scales
 them by elapsed time to a full game (``features * horizon / t``), and computes the partner's convex weights
-against the archetypes exactly (:mod:`jaxcook.solvers.simplex`). Then, by ``rule``:
+against the archetypes exactly (:mod:`jaxcook.solvers.simplex`). Archetypes with a fifth column also place the
+partner by how often it stood still: the count of its STAY actions (:data:`STAYS`), which the agent keeps from
+the joint actions the game loop shows it after each step (:meth:`AAAgent.observe`). The four event features
+cannot tell a person (or a BC model of people) from a self-play partner that does half the work; the STAY count
+can (BC models of the 2019 players stand still about half the game, self-play partners 1-20%; docs/aa_study.md).
+Then, by ``rule``:
 
 * ``"sample"`` (the paper's rule): act with the cooperative model drawn with those weights, afresh each step;
 * ``"mix"`` (the default, :data:`DEFAULT_RULE`): sample from the weighted mixture of the models' action
@@ -28,9 +33,12 @@ import numpy as np
 from flax import struct
 
 from jaxcook.archetypes.playdata import FEATURE_MATRIX
+from jaxcook.env.types import Action
 from jaxcook.solvers.simplex import SimplexProjector, project
 
 RULES = ("sample", "mix", "ema", "hysteresis")
+#: the alignment's optional fifth feature: the partner's STAY actions so far (archetypes of 5 columns)
+STAYS = "stays"
 #: the rule the AA agent plays by unless told otherwise: ``"mix"`` with the weights to the 4th power scored best with
 #: unseen and human-proxy partners of the rules measured, without the paper's per-step model draws' indecision
 #: (docs/aa_study.md)
@@ -53,6 +61,7 @@ class AACarry:
     features: jax.Array  # float32 [B, 4]: the partner's features so far (unscaled)
     settled_at: jax.Array  # int32 [B]: the last step at which the heaviest archetype changed
     usage: jax.Array  # int32 [B, K]: steps each model acted this episode (the heaviest, for "mix")
+    stays: jax.Array  # int32 [B]: the partner's STAY actions this episode (from :meth:`AAAgent.observe`)
 
 
 def partner_features(state, seat: jax.Array) -> jax.Array:
@@ -100,13 +109,26 @@ class AAAgent:
         k = self.num_models
         return AACarry(weights=jnp.full((batch, k), 1.0 / k, jnp.float32), current=jnp.zeros((batch,), jnp.int32),
                        switches=jnp.zeros((batch,), jnp.int32), features=jnp.zeros((batch, 4), jnp.float32),
-                       settled_at=jnp.zeros((batch,), jnp.int32), usage=jnp.zeros((batch, k), jnp.int32))
+                       settled_at=jnp.zeros((batch,), jnp.int32), usage=jnp.zeros((batch, k), jnp.int32),
+                       stays=jnp.zeros((batch,), jnp.int32))
 
-    def alignment(self, params: AAParams, state, seat) -> tuple[jax.Array, jax.Array]:
-        """(features so far [B, 4], convex weights [B, K] of the time-scaled features)."""
+    def observe(self, carry: AACarry, joint: jax.Array, seat: jax.Array) -> AACarry:
+        """The carry after a step whose joint action (int32 [B, 2], by seat) was ``joint``: the partner's STAY
+        actions counted (:func:`jaxcook.agents.policy.observe_step` calls this in every game loop)."""
+        partner = jnp.where(seat == 0, joint[:, 1], joint[:, 0])
+        return carry.replace(stays=carry.stays + (partner == Action.STAY).astype(jnp.int32))
+
+    def alignment(self, params: AAParams, state, seat, stays=None) -> tuple[jax.Array, jax.Array]:
+        """(features so far [B, 4], convex weights [B, K] of the time-scaled features). Archetypes of five
+        columns also read the partner's STAY count ``stays`` [B] (required then)."""
         feats = partner_features(state, seat)
+        x = feats
+        if params.projector.archetypes.shape[1] == 5:
+            if stays is None:
+                raise ValueError("these archetypes place partners by their STAY count too: pass stays")
+            x = jnp.concatenate([feats, stays.astype(jnp.float32)[:, None]], axis=-1)
         t = jnp.maximum(state.time.astype(jnp.float32), 1.0)[:, None]
-        scaled = feats * (self.horizon / t)
+        scaled = x * (self.horizon / t)
         w = project(params.projector, scaled.astype(params.projector.archetypes.dtype)).astype(jnp.float32)
         if self.power != 1.0:
             w = w ** self.power
@@ -118,7 +140,7 @@ class AAAgent:
         return feats, w
 
     def act(self, params: AAParams, obs, state, seat, carry: AACarry, key, env_params):
-        feats, w = self.alignment(params, state, seat)
+        feats, w = self.alignment(params, state, seat, carry.stays)
         logits = jax.vmap(lambda p: self.network.apply(p, obs)[0].logits)(params.models)
         logits = jnp.moveaxis(logits, 0, 1)  # [B, K, A]
         k_model, k_act = jax.random.split(key)
@@ -145,7 +167,7 @@ class AAAgent:
         settled_at = jnp.where(lead_changed, state.time.astype(jnp.int32), carry.settled_at)
         usage = carry.usage + jax.nn.one_hot(model, self.num_models, dtype=jnp.int32)
         carry = AACarry(weights=w, current=model.astype(jnp.int32), switches=switches, features=feats,
-                        settled_at=settled_at, usage=usage)
+                        settled_at=settled_at, usage=usage, stays=carry.stays)
         return action.astype(jnp.int32).reshape(b), carry
 
     def reset(self, carry: AACarry, done):

@@ -17,7 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxcook.agents.loading import checkpoint_paths, load_policies
-from jaxcook.agents.play import play
+from jaxcook.agents.play import play, play_with_stats
 from jaxcook.agents.policy import BCPolicy, NetworkPolicy, PoolPolicy, pool_slots
 from jaxcook.archetypes.agent import DEFAULT_RULE, AAAgent, AAParams
 from jaxcook.archetypes.playdata import study_features
@@ -100,13 +100,20 @@ def load_archetypes(path: str | Path) -> dict:
 
 
 def make_aa_agent(network, obs: str, model_params: Sequence, archetypes: np.ndarray, rule: str = DEFAULT_RULE,
-                  horizon: int = 400, **options) -> tuple[AAAgent, AAParams]:
-    """The AA agent and its params from K cooperative models (one network) and the K archetypes."""
+                  horizon: int = 400, stays: Sequence[float] | None = None, **options) -> tuple[AAAgent, AAParams]:
+    """The AA agent and its params from K cooperative models (one network) and the K archetypes [K, 4] (the
+    study's features); ``stays`` [K], if given, places each archetype on the fifth alignment feature too (the
+    partner's STAY actions per game)."""
     archetypes = np.asarray(archetypes, np.float64)
     if len(model_params) != archetypes.shape[0]:
         raise ValueError(f"{len(model_params)} cooperative models for {archetypes.shape[0]} archetypes")
-    if archetypes.shape[1] != 4:
-        raise ValueError(f"the AA agent reads the study's 4 features; archetypes have {archetypes.shape[1]}")
+    if archetypes.ndim != 2 or archetypes.shape[1] != 4:
+        raise ValueError(f"the AA agent reads the study's 4 features; archetypes have shape {archetypes.shape}")
+    if stays is not None:
+        stays = np.asarray(stays, np.float64)
+        if stays.shape != (archetypes.shape[0],) or not np.all(np.isfinite(stays)) or (stays < 0).any():
+            raise ValueError(f"stays must be {archetypes.shape[0]} nonnegative counts, one per archetype, got {stays}")
+        archetypes = np.concatenate([archetypes, stays[:, None]], axis=1)
     stacked = jax.tree.map(lambda *x: jnp.stack(x), *model_params)
     agent = AAAgent(network=network, obs=obs, num_models=len(model_params), rule=rule, horizon=horizon, **options)
     return agent, AAParams(models=stacked, projector=simplex_projector(archetypes, dtype=np.float32))
@@ -133,6 +140,10 @@ class CoopRecipe:
     # the human model's learning rate (None: the config's): it has further to go from the generalist than the
     # archetype models, which stay close to it at the config's lower rate
     human_lr: float | None = 3e-4
+    # with the human model, the AA agent also places partners by their STAY count (a fifth alignment feature: the
+    # population's archetypes at the population's mean count with the generalist, the human archetype at BC's),
+    # which tells human-like partners from self-play ones where the four event features cannot
+    stays: bool = True
 
     def validate(self) -> CoopRecipe:
         for name in ("generalist_share", "human_share", "human_model_share"):
@@ -185,6 +196,25 @@ def human_point(env_params, generalist, generalist_params, bc, key, games: int, 
     return np.asarray(study_features(np.asarray(counts, np.float32)), np.float64).reshape(-1, 4).mean(0)
 
 
+def stay_counts(env_params, generalist, generalist_params, partner, partner_params, key, games: int,
+                horizon: int) -> np.ndarray:
+    """float64 [P]: each partner member's mean count of STAY actions per game with the generalist (one member,
+    params unstacked), over ``games`` games in each seat: where partners sit on the AA agent's fifth alignment
+    feature (:data:`jaxcook.archetypes.agent.STAYS`)."""
+    n = jax.tree.leaves(partner_params)[0].shape[0] if jax.tree.leaves(partner_params) else 1
+
+    def member(pp, k):
+        def seat(s, ks):
+            return play_with_stats(env_params, partner, pp, generalist, generalist_params, ks, games, s,
+                                   horizon)[1]["idle_a"]
+
+        return jax.vmap(seat)(jnp.arange(2), jax.random.split(k))
+
+    pp = partner_params if jax.tree.leaves(partner_params) else None
+    idle = jax.jit(jax.vmap(member, in_axes=(0 if pp is not None else None, 0)))(pp, jax.random.split(key, n))
+    return np.asarray(idle, np.float64).reshape(n, -1).mean(1)
+
+
 def train_coop_models(population_dir: str | Path, archetypes_path: str | Path, playdata_path: str | Path, config,
                       run_dir: str | Path, *, init: str | Path, bc: str | Path | None = None,
                       recipe: CoopRecipe = CoopRecipe(), seed: int = 0, chunk_updates: int = 25, log=print) -> dict:
@@ -226,13 +256,24 @@ def train_coop_models(population_dir: str | Path, archetypes_path: str | Path, p
     k_arch = len(pools)
     archetypes = np.asarray(arch["archetypes"], np.float64)
     plans = [(f"archetype{k}", k, pools[k], recipe.human_share, config) for k in range(k_arch)]
-    hpoint = None
+    hpoint = stays = None
     if recipe.human_model:
         env_params = make_params(config.layout, config.rules, horizon=config.horizon, cook_time=config.cook_time)
         gen = NetworkPolicy(init_net, imeta["obs"])
         hpoint = human_point(env_params, gen, jax.tree.map(lambda x: x[0], init_params), bc_model,
                              jax.random.PRNGKey(seed + 7), recipe.human_point_games, config.horizon)
         archetypes = np.concatenate([archetypes, hpoint[None]])
+        if recipe.stays:  # the fifth alignment feature: the population's archetypes at its mean, the human's at BC's
+            k_pop, k_bc = jax.random.split(jax.random.PRNGKey(seed + 8))
+            g_params = jax.tree.map(lambda x: x[0], init_params)
+            pop_stays = stay_counts(env_params, gen, g_params, NetworkPolicy(net, pmeta["obs"]), stacked, k_pop,
+                                    recipe.human_point_games // 2, config.horizon)
+            bc_stays = stay_counts(env_params, gen, g_params, BCPolicy(bc_model[0], obs=bc_model[2]),
+                                   jax.tree.map(lambda x: jnp.asarray(x)[None], bc_model[1]), k_bc,
+                                   recipe.human_point_games // 2, config.horizon)
+            stays = [float(pop_stays.mean())] * k_arch + [float(bc_stays[0])]
+            log(f"STAY actions per game with the generalist: the population {pop_stays.mean():.1f} "
+                f"({pop_stays.min():.0f}-{pop_stays.max():.0f}), BC {bc_stays[0]:.1f}")
         uniform = np.zeros((len(names), 3))
         uniform[:, 2] = 1.0 / len(names)
         human_config = config if recipe.human_lr is None else dataclasses.replace(config, lr=recipe.human_lr)
@@ -242,7 +283,7 @@ def train_coop_models(population_dir: str | Path, archetypes_path: str | Path, p
     out = {"archetypes": archetypes.tolist(), "features": arch["features"], "population": str(population_dir),
            "playdata": str(playdata_path), "init": str(init_path), "bc": None if bc is None else str(bc),
            "recipe": dataclasses.asdict(recipe), "human_archetype": None if hpoint is None else k_arch,
-           "member_weights": weights.tolist(), "models": []}
+           "member_weights": weights.tolist(), "archetype_stays": stays, "models": []}
     bc_info = None if bc is None else {"path": str(bc), "sha256": file_digest(bc)}
     init_info = {"path": str(init_path), "sha256": file_digest(init_path)}
     for name, k, probs, share, model_config in plans:
@@ -270,16 +311,17 @@ def load_aa_agent(coop_json: str | Path, rule: str = DEFAULT_RULE, **options):
     names, stacked, net, meta = load_policies([Path(m["model"]) for m in d["models"]])
     models = [jax.tree.map(lambda x, i=i: x[i], stacked) for i in range(len(names))]
     return make_aa_agent(net, meta["obs"], models, np.asarray(d["archetypes"]), rule=rule,
-                         horizon=int(meta["config"]["horizon"]), **options)
+                         horizon=int(meta["config"]["horizon"]), stays=d.get("archetype_stays"), **options)
 
 
 def read_coop(coop_json: str | Path) -> dict:
     """What a ``coop.json`` says of its AA agent without loading a network: ``archetypes`` float64 [K, 4] (the
-    study features' units), ``features`` (their names), ``horizon`` (the game length its alignment scales
-    to) and ``layout``, from the first cooperative model's checkpoint."""
+    study features' units), ``features`` (their names), ``stays`` (each archetype's STAY count per game, the
+    alignment's fifth feature, or None), ``horizon`` (the game length its alignment scales to) and ``layout``,
+    from the first cooperative model's checkpoint."""
     d = _read_json(coop_json, "a coop.json from train/coop.py", ("models", "archetypes"))
     if not d["models"]:
         raise ValueError(f"{coop_json}: no cooperative models")
     meta = read_metadata(Path(d["models"][0]["model"]))
     return {"archetypes": np.asarray(d["archetypes"], np.float64), "features": d.get("features"),
-            "horizon": int(meta["config"]["horizon"]), "layout": meta.get("layout")}
+            "stays": d.get("archetype_stays"), "horizon": int(meta["config"]["horizon"]), "layout": meta.get("layout")}

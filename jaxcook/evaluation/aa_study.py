@@ -24,6 +24,7 @@ import numpy as np
 from jaxcook.agents.play import over_pairs, play_with_stats
 from jaxcook.archetypes.agent import AAAgent
 from jaxcook.archetypes.playdata import study_features
+from jaxcook.env.types import Action
 from jaxcook.solvers.simplex import simplex_lstsq
 
 
@@ -136,29 +137,40 @@ def run_study(env_params, agents: dict, partner_groups: dict, key, games: int = 
             "games": games, "cells": cells}
 
 
+def _stays(state, joint, info, params):
+    return (joint == Action.STAY).astype(jnp.int32)  # [2]: each player's STAY this step
+
+
 @functools.partial(jax.jit, static_argnames=("agent", "partner", "games", "horizon"))
 def _partner_counts(env_params, agent, agent_params, partner, partner_params, keys, games: int, horizon: int):
     def one(pa, pb, seat, k):
-        state, _, _ = play_with_stats(env_params, agent, pa, partner, pb, k, games, seat, horizon)
-        return jnp.where(seat == 0, state.event_counts[:, 1], state.event_counts[:, 0])  # the partner's [games, E]
+        state, stats, _ = play_with_stats(env_params, agent, pa, partner, pb, k, games, seat, horizon, record=_stays)
+        other = lambda x: jnp.where(seat == 0, x[:, 1], x[:, 0])
+        return other(state.event_counts), other(stats["record"])  # the partner's [games, E], [games]
 
     return over_pairs(one, agent_params, partner_params, keys)
 
 
 def partner_weights(env_params, generalist, generalist_params, partner_groups: dict, archetypes, key,
-                    games: int = 16, horizon: int = 400) -> dict:
+                    games: int = 16, horizon: int = 400, stays=None) -> dict:
     """{group: float64 [P, K]}: each partner's archetype weights as an agent that plays well sees them: the partner's
     study features in ``games`` full games (each seat) with the ``generalist`` (one member, params unstacked),
-    aligned exactly against ``archetypes`` per game, averaged. What the oracle of :func:`diagnose` knows."""
+    aligned exactly against ``archetypes`` [K, 4] per game (with ``stays`` [K], the archetypes' STAY counts, and
+    the partner's, as the AA agent's fifth feature), averaged. What the oracle of :func:`diagnose` knows."""
     gp = jax.tree.map(lambda x: jnp.asarray(x)[None], generalist_params)
+    points = np.asarray(archetypes, np.float32)
+    if stays is not None:
+        points = np.concatenate([points, np.asarray(stays, np.float32)[:, None]], axis=1)
     out = {}
     for name, (policy, params) in partner_groups.items():
         key, k = jax.random.split(key)
         pp = params if jax.tree.leaves(params) else None
-        counts = np.asarray(_partner_counts(env_params, generalist, gp, policy, pp, _pair_keys(k, 1, _size(params)),
-                                            games=games, horizon=horizon))[0]  # [P, 2, games, E]
-        feats = study_features(counts.astype(np.float32))
-        w = np.asarray(simplex_lstsq(feats, np.asarray(archetypes, np.float32)), np.float64)  # [P, 2, games, K]
+        counts, stay = _partner_counts(env_params, generalist, gp, policy, pp, _pair_keys(k, 1, _size(params)),
+                                       games=games, horizon=horizon)
+        feats = study_features(np.asarray(counts)[0].astype(np.float32))  # [P, 2, games, 4]
+        if stays is not None:
+            feats = np.concatenate([feats, np.asarray(stay)[0, ..., None].astype(np.float32)], axis=-1)
+        w = np.asarray(simplex_lstsq(feats, points), np.float64)  # [P, 2, games, K]
         out[name] = w.mean(axis=(1, 2))
     return out
 

@@ -25,7 +25,7 @@ import optax
 from flax import struct
 
 from jaxcook.agents.networks import make_network
-from jaxcook.agents.policy import NetworkPolicy
+from jaxcook.agents.policy import NetworkPolicy, observe_step
 from jaxcook.env import Overcooked, make_params
 from jaxcook.env.types import EVENT_TYPES, NUM_EVENTS
 from jaxcook.io.config import build_config
@@ -465,6 +465,7 @@ def make_trainer(config: PPOConfig, partner: PartnerSpec | None = None) -> Train
                     mirror = learner_view(obs, 1 - seat)
                     other = jnp.where(self_partner, apply_fn(ts.params, mirror)[0].sample(seed=k_self), other)
                 joint = jnp.where(seat[:, None] == 0, jnp.stack([action, other], -1), jnp.stack([other, action], -1))
+                pcarry = observe_step(policy, pcarry, joint.astype(jnp.int32), 1 - seat)
             # the reached state's observation is computed once: the next observation where the game goes on, the
             # bootstrap's where it ended (the start state's is a constant)
             nxt_obs, env_state, _, done, info, final_obs = jax.vmap(

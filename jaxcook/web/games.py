@@ -27,6 +27,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxcook.agents.policy import observe_step
 from jaxcook.env import Overcooked, make_params, transition
 from jaxcook.env.dynamics import empty_state
 from jaxcook.env.layouts import LayoutError, build_layout, canonical_name, layout_spec, layout_text, stack_layouts
@@ -154,18 +155,20 @@ def make_tick(policies: tuple, per_game: tuple[bool, ...]):
         key = jax.random.fold_in(base_key, counter)
         obs = {name: jax.vmap(fn)(state, params) for name, fn in observers.items()}
         ai_action = jnp.full(partner_id.shape, Action.STAY, jnp.int32)
-        new_carries = []
+        stepped = []
         for p, policy in enumerate(policies):
             carry = policy.reset(carries[p], fresh)
             o = None if policy.obs is None else _seat_obs(obs[policy.obs], ai_seat)
             kp = jax.random.fold_in(key, p)
             act = _act_per_game if per_game[p] else (lambda pol, *a: pol.act(*a))
             a, c2 = act(policy, partner_params[p], o, state, ai_seat, carry, kp, params)
-            mine = partner_id == p
-            ai_action = jnp.where(mine, a.astype(jnp.int32), ai_action)
-            new_carries.append(_rows_where(mine & active, c2, carry))
+            ai_action = jnp.where(partner_id == p, a.astype(jnp.int32), ai_action)
+            stepped.append((carry, c2))
         is_ai = (partner_id >= 0)[:, None] & (jnp.arange(2)[None, :] == ai_seat[:, None])
         joint = jnp.where(is_ai, ai_action[:, None], human).astype(jnp.int32)
+        # each partner's memory sees the joint action applied (the AA agent counts its partner's STAYs)
+        new_carries = [_rows_where((partner_id == p) & active, observe_step(policy, c2, joint, ai_seat), carry)
+                       for p, (policy, (carry, c2)) in enumerate(zip(policies, stepped))]
         nxt, info = jax.vmap(transition)(state, joint, params)
         nxt = _rows_where(active, nxt, state)
         return nxt, joint, info.sparse_by_player, info.shaped_by_player, tuple(new_carries)
