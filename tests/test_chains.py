@@ -117,7 +117,10 @@ def test_aa_study_chain(workdir, monkeypatch, human_cache):
     coop = json.loads((workdir / "runs/coop_cramped_room/coop.json").read_text())
     assert arch["k"] == 3 and [m["name"] for m in coop["models"]] == ["archetype0", "archetype1", "archetype2", "human"]
     assert len(coop["archetypes"]) == 4 and coop["human_archetype"] == 3  # the human model has its archetype
-    for name in ("aa_study_heldout600", "aa_study_heldout700"):
+    stays = coop["archetype_stays"]  # the fifth alignment feature: the population's archetypes share its mean
+    assert len(stays) == 4 and stays[0] == stays[1] == stays[2] and min(stays) >= 0
+    assert all(m["pool"]["bc"] == 0 for m in coop["models"][:3]) and coop["models"][3]["pool"]["bc"] > 0
+    for name in ("aa_study_heldout800", "aa_study_heldout900"):
         study = json.loads((workdir / "results" / name / "aa_study.json").read_text())
         assert {"held-out seeds", "near archetypes", "H_proxy", "biased (HSP)"} <= set(study["groups"])
         assert set(study["diagnosis"]) == set(study["groups"])  # each model alone and the oracle, per group

@@ -4,9 +4,10 @@ human-like partners. Resumable; writes RUN_DIR/coop.json, from which the AA agen
 Each archetype's model is fine-tuned from the generalist (the FCP agent of the main job, ``--init``) against the
 archetype's neighbourhood: population members in the seat where they play like the archetype, drawn in
 proportion to their weight on it (``--sharpen``), a uniform share of the whole population
-(``--generalist-share``), and a share of the BC model of the human train split (``--human-share``; BC_train, the
-PPO_BC partner). The human model meets BC_train at ``--human-model-share`` and the population otherwise; its
-archetype is BC_train's own features in games with the generalist. The defaults are the study's: measured in
+(``--generalist-share``), and, if asked, a share of the BC model of the human train split (``--human-share``,
+default none; BC_train, the PPO_BC partner). The human model meets BC_train at ``--human-model-share`` and the
+population otherwise; its archetype is BC_train's own features and STAY count in games with the generalist (the
+AA agent hands it the partners who stand still as people do). The defaults are the study's: measured in
 docs/aa_study.md (1M env steps per model, lr 1e-4 and 3e-4 for the human model, no shaped reward, 40 envs = 40
 partner slots).
 

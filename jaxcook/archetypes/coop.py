@@ -128,12 +128,15 @@ class CoopRecipe:
     ``generalist_share``) and, at ``human_share``, the BC model of the human train split, fine-tuned from a
     generalist (the FCP agent) so every model starts able to play with anyone. With ``human_model`` one more
     model is trained for human-like partners (BC at ``human_model_share``, the uniform population otherwise),
-    and the AA agent gets one more archetype for it: the BC model's own features in games with the generalist.
+    and the AA agent gets one more archetype for it: the BC model's own features (and STAY count, ``stays``) in
+    games with the generalist. With the human model the archetype models meet no BC partner by default
+    (``human_share`` 0): the AA agent hands human-like partners to the human model, and a population-only pool
+    trains several times faster (a BC partner's step costs more than a network's).
     """
 
     sharpen: float = 2.0
     generalist_share: float = 0.25
-    human_share: float = 0.25
+    human_share: float = 0.0
     human_model: bool = True
     human_model_share: float = 0.75
     human_point_games: int = 32
