@@ -76,7 +76,7 @@ def _profiles(a, study, out):
         layouts = sorted({p.layout for p in plays})
         if info["layout"] and layouts != [info["layout"]]:
             raise AnalysisError(f"{coop}: the archetypes are of {info['layout']}, the study's games of {layouts}")
-        weights = archetype_weights(plays, info["archetypes"], info["horizon"], info["features"])
+        weights = archetype_weights(plays, info["archetypes"], info["horizon"], info["features"], info["stays"])
     if a.clusters:
         clusters = style_clusters(plays, a.clusters)[0]
     path = write_csv(profile_rows(plays, weights, clusters), out / "profiles.csv")

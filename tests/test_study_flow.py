@@ -343,6 +343,8 @@ def test_each_participants_play_is_read_from_their_seat_of_their_recorded_games(
     assert not idle.events.any()  # the partner's deliveries are not the participant's
     recorded = _seat_actions(db, busy)
     assert busy.counts[steps] == 48 and busy.counts[button] == np.sum(recorded != Action.STAY) > 0
+    # the fifth alignment feature: STAY actions (the busy one stood only at each game's first step, before a key)
+    assert idle.stays == 48 and busy.stays == np.sum(recorded == Action.STAY) == 4
     assert busy.counts[C["interact"]] == np.sum(recorded == Action.INTERACT)
     # the events agree with a step-by-step replay of every game at the participant's seat
     for play in plays:
@@ -355,6 +357,11 @@ def test_each_participants_play_is_read_from_their_seat_of_their_recorded_games(
     coop = read_coop(study_coop(study, "AA"))
     w = archetype_weights(plays, coop["archetypes"], coop["horizon"], coop["features"])
     assert w.shape == (2, coop["archetypes"].shape[0]) and np.allclose(w.sum(1), 1.0) and (w >= 0).all()
+    # with the STAY counts, the one who stood still all game is the human archetype's, the busy one is not
+    human = np.concatenate([coop["archetypes"], [[0.5, 1.0, 0.0, 0.0]]])
+    k = len(human)
+    w5 = archetype_weights(plays, human, coop["horizon"], coop["features"], stays=[5.0] * (k - 1) + [200.0])
+    assert w5[0, -1] > 0.99 and w5[1, -1] < 0.5
     assert study_coop(study, "Cook") is None  # not an AA agent
     # the style cluster under a clustering by activity alone: centre 0 (no presses) and centre 1e-3
     norm = {"layouts": [study.game.layout], "features": list(RAW_FEATURES),

@@ -31,7 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxcook.archetypes.playdata import STUDY_FEATURES, study_features
-from jaxcook.env.types import NUM_EVENTS
+from jaxcook.env.types import NUM_EVENTS, Action
 from jaxcook.solvers.simplex import project, simplex_projector
 from jaxcook.study.config import Study, source_kind
 from jaxcook.study.store import COMPLETED, StudyStoreError
@@ -55,6 +55,7 @@ class ParticipantPlay:
     steps: int  # steps over those games
     events: np.ndarray  # float32 [NUM_EVENTS]: the simulator's events of their seat, summed
     counts: np.ndarray  # float32 [NUM_COUNTERS]: the style counters of their seat, summed
+    stays: int = 0  # their STAY actions over those games (the AA agent's fifth alignment feature)
 
     @property
     def features(self) -> np.ndarray:
@@ -116,12 +117,13 @@ def participant_play(db: str | Path, study: Study, completed_only: bool = True) 
         seat = game.participants.index(p)
         acc = out.setdefault(p, {"layouts": set(), "games": [], "steps": 0,
                                  "events": np.zeros(NUM_EVENTS, np.float32),
-                                 "counts": np.zeros(NUM_COUNTERS, np.float32)})
+                                 "counts": np.zeros(NUM_COUNTERS, np.float32), "stays": 0})
         acc["layouts"].add(game.layout)
         acc["games"].append(game.id)
         acc["steps"] += len(game)
         acc["counts"] += per_game[g][0][seat]
         acc["events"] += per_game[g][1][seat]
+        acc["stays"] += int(np.sum(np.asarray(game.actions)[:, seat] == Action.STAY))
     plays = []
     for p in sorted(out):
         acc = out[p]
@@ -129,15 +131,16 @@ def participant_play(db: str | Path, study: Study, completed_only: bool = True) 
             raise StudyStoreError(f"participant {p} played on several layouts {sorted(acc['layouts'])}: their "
                                   "features would mix layouts")
         plays.append(ParticipantPlay(p, acc["layouts"].pop(), tuple(acc["games"]), acc["steps"], acc["events"],
-                                     acc["counts"]))
+                                     acc["counts"], acc["stays"]))
     return plays
 
 
 def archetype_weights(plays: Sequence[ParticipantPlay], archetypes, horizon: int,
-                      features: Sequence[str] | None = None) -> np.ndarray:
+                      features: Sequence[str] | None = None, stays=None) -> np.ndarray:
     """float64 [P, K]: each participant's convex weights on the archetypes [K, 4] (the AA agent's alignment of
-    their summed features scaled to ``horizon`` steps). ``features``: the archetypes' feature names, checked
-    against the AA study's."""
+    their summed features scaled to ``horizon`` steps; with ``stays`` [K], the archetypes' STAY counts of a
+    coop.json, their STAY actions too, as the AA agent places a partner). ``features``: the archetypes' feature
+    names, checked against the AA study's."""
     if features is not None and tuple(features) != STUDY_FEATURES:
         raise ValueError(f"the archetypes are over features {list(features)}; the AA agent reads "
                          f"{list(STUDY_FEATURES)}")
@@ -146,6 +149,10 @@ def archetype_weights(plays: Sequence[ParticipantPlay], archetypes, horizon: int
     if not plays:
         return np.zeros((0, np.asarray(archetypes).shape[0]))
     feats = np.stack([p.features for p in plays]).astype(np.float64)
+    archetypes = np.asarray(archetypes, np.float64)
+    if stays is not None:
+        archetypes = np.concatenate([archetypes, np.asarray(stays, np.float64).reshape(-1, 1)], axis=1)
+        feats = np.concatenate([feats, np.asarray([[p.stays] for p in plays], np.float64)], axis=1)
     steps = np.maximum(np.asarray([p.steps for p in plays], np.float64), 1.0)[:, None]
     proj = simplex_projector(archetypes, dtype=np.float32)
     scaled = jnp.asarray(feats * (horizon / steps), jnp.float32)
