@@ -22,7 +22,7 @@ import numpy as np
 
 from jaxcook.agents.networks import make_network
 from jaxcook.archetypes.agent import partner_features
-from jaxcook.env import Overcooked, make_params
+from jaxcook.env import EnvSpec, Overcooked
 from jaxcook.io.cli import run_script
 from jaxcook.solvers.simplex import project, simplex_projector
 
@@ -35,7 +35,7 @@ def main(argv=None):
     p.add_argument("--reps", type=int, default=9)
     a = p.parse_args(argv)
     env = Overcooked(obs="featurized96", obs_dtype=jnp.float32)
-    params = make_params("cramped_room")
+    params = EnvSpec("cramped_room", obs=None).params()
     net = make_network("mlp", hidden=(128, 128))
     pparams = net.init(jax.random.PRNGKey(0), jnp.zeros((1, 96)))
     rng = np.random.default_rng(0)

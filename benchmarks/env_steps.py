@@ -37,7 +37,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from jaxcook.env import BatchedOvercooked, Overcooked, make_params
+from jaxcook.env import BatchedOvercooked, EnvSpec, Overcooked
 
 HORIZON = 400
 JAXMARL_NAMES = {"cramped_room": "cramped_room", "counter_circuit": "counter_circuit"}
@@ -84,7 +84,7 @@ def random_actions(key: jax.Array, shape: tuple[int, ...]) -> jax.Array:
 
 def bench_jaxcook(layout: str, n: int, t: int, repeats: int, obs: str):
     env = Overcooked(obs=obs)
-    params = make_params(layout)
+    params = EnvSpec(layout, obs=None).params()
     key = jax.random.PRNGKey(0)
     _, state = jax.jit(jax.vmap(env.reset, in_axes=(0, None)))(jax.random.split(key, n), params)
     state = state.replace(time=jax.random.randint(key, (n,), 0, HORIZON, dtype=jnp.int32))
@@ -110,7 +110,7 @@ def bench_jaxcook(layout: str, n: int, t: int, repeats: int, obs: str):
 def bench_batched(layout: str, n: int, t: int, repeats: int):
     """jaxcook's batch-minor engine (``BatchedOvercooked``): the same steps, env axis last, one key per step."""
     env = BatchedOvercooked(obs="lossless26")
-    params = make_params(layout)
+    params = EnvSpec(layout, obs=None).params()
     key = jax.random.PRNGKey(0)
     obs0, state = jax.jit(env.reset)(jax.random.split(key, n), params)
     state = state.replace(time=jax.random.randint(key, (n,), 0, HORIZON, dtype=jnp.int32))
@@ -134,7 +134,7 @@ def breakdown_batched(layout: str, n: int, t: int, repeats: int) -> dict:
     """Where a batch-minor step's time goes, by ablation in one run: the action draw alone, + the transition
     with auto-reset (as ``step`` runs it), + the observation (= the full step). us per step of the batch."""
     env = BatchedOvercooked(obs="lossless26")
-    params = make_params(layout)
+    params = EnvSpec(layout, obs=None).params()
     key = jax.random.PRNGKey(0)
     obs0, state = jax.jit(env.reset)(jax.random.split(key, n), params)
     state = state.replace(time=jax.random.randint(key, (n,), 0, HORIZON, dtype=jnp.int32))

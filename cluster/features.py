@@ -27,7 +27,8 @@ def main(argv=None):
     p.add_argument("--games", type=positive_int, default=50, help="games per agent (default: %(default)s)")
     p.add_argument("--partner-bc", default=None, help="agents play with this BC model (e.g. H_proxy) instead of "
                    "themselves; only the agent's seat is kept")
-    p.add_argument("--horizon", type=positive_int, default=400)
+    p.add_argument("--horizon", type=positive_int, default=None,
+                   help="steps per agent game (default: the horizon the agents were trained with)")
     p.add_argument("--assign", default=None, help="a cluster/styles.py clusters.json: print which style each "
                    "source's players fall in")
     p.add_argument("--seed", type=nonnegative_int, default=0)

@@ -11,10 +11,9 @@ import time
 import jax
 import numpy as np
 
-from jaxcook.agents.loading import checkpoint_paths, load_policies
+from jaxcook.agents.loading import checkpoint_paths, env_spec, load_policies
 from jaxcook.agents.policy import NetworkPolicy
 from jaxcook.archetypes.playdata import STUDY_FEATURES, play_table
-from jaxcook.env import make_params
 from jaxcook.io.cli import nonnegative_int, run_script
 from jaxcook.io.tables import save_table
 
@@ -31,11 +30,13 @@ def main(argv=None):
     games = games[0] if len(games) == 1 else games
     paths = checkpoint_paths(a.population)
     names, stacked, net, meta = load_policies(paths)
-    env_params = make_params(meta["layout"], meta["rules"])
+    spec = env_spec(meta)
     t0 = time.time()
-    table = play_table(env_params, NetworkPolicy(net, meta["obs"]), stacked, names, jax.random.PRNGKey(a.seed), games)
+    table = play_table(spec.params(), NetworkPolicy(net, meta["obs"]), stacked, names, jax.random.PRNGKey(a.seed),
+                       games, horizon=spec.horizon)
     secs = time.time() - t0
-    metadata = {"features": list(STUDY_FEATURES), "layout": meta["layout"], "rules": meta["rules"], "members": names,
+    metadata = {"features": list(STUDY_FEATURES), "layout": meta["layout"], "rules": meta["rules"],
+                "env": spec.to_dict(), "members": names,
                 "games": a.games, "seed": a.seed, "checkpoints": [str(x) for x in paths]}
     files = save_table(table, a.out or f"results/playdata/{meta['layout']}", metadata)
     n_games = len(table["score"]) // 2

@@ -15,11 +15,10 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from jaxcook.agents.loading import checkpoint_paths, load_policies
+from jaxcook.agents.loading import checkpoint_paths, env_spec, load_policies
 from jaxcook.agents.policy import BCPolicy, NetworkPolicy, RandomPolicy
 from jaxcook.archetypes.coop import closest_members, load_aa_agent
 from jaxcook.archetypes.playdata import play_table
-from jaxcook.env import make_params
 from jaxcook.evaluation.aa_study import (
     diagnose,
     format_diagnosis,
@@ -90,7 +89,7 @@ def main(argv=None):
             name = f"model: {m.get('name', f'archetype{i}')}"
             agents[name] = (NetworkPolicy(net, cmeta["obs"]), jax.tree.map(lambda x, i=i: x[i:i + 1], stacked))
             models.append(name)
-    env_params = make_params(meta["layout"], meta["rules"])
+    env_params = env_spec(meta).params()
     groups = {}
     names, held, hmeta = _net_entry(a.heldout, final_only=False)
     groups["held-out seeds"] = held

@@ -28,8 +28,11 @@ ALLOWED: dict[str, set[str]] = {
     "evaluation": {"env", "io", "agents", "human", "rl", "solvers", "archetypes", "styles"},
     # the pretrained agents shipped in the package: loading them, their cards (scores from agents.play)
     "zoo": {"env", "io", "agents", "human"},
-    "web": {"env", "io", "agents", "human", "rl", "solvers", "archetypes", "styles", "evaluation", "zoo"},
-    "study": {"env", "io", "agents", "human", "rl", "solvers", "archetypes", "styles", "evaluation", "web", "zoo"},
+    # agent sources: the one grammar of "which agent" (the server's partners, the study file's agents) and its loader
+    "sources": {"env", "io", "agents", "human", "rl", "solvers", "archetypes", "zoo"},
+    "web": {"env", "io", "agents", "human", "rl", "solvers", "archetypes", "styles", "evaluation", "zoo", "sources"},
+    "study": {"env", "io", "agents", "human", "rl", "solvers", "archetypes", "styles", "evaluation", "web", "zoo",
+              "sources"},
 }
 TOP = {"__init__": {"env"}}  # jaxcook/__init__.py re-exports the simulator only
 

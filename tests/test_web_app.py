@@ -17,6 +17,7 @@ import pytest
 from starlette.websockets import WebSocketDisconnect
 from test_web_helpers import LAYOUT, server_config, wait_until
 
+import jaxcook.sources as sources_module
 from jaxcook.env import make_params, transition
 from jaxcook.env.interop import state_from_arrays
 from jaxcook.env.types import Action
@@ -252,7 +253,8 @@ def test_play_requests_never_reach_a_file_or_a_checkpoint_load(client, monkeypat
         raise AssertionError("a client request reached a loader")
 
     monkeypatch.setattr(partners_module, "load_partner", refuse)
-    monkeypatch.setattr(partners_module, "read_metadata", refuse)
+    monkeypatch.setattr(sources_module, "read_metadata", refuse)
+    monkeypatch.setattr(sources_module.AgentSource, "parse", refuse)
     for body, status in [({"partner": "../../etc/passwd"}, 400), ({"partner": "/tmp/x.ckpt"}, 400),
                          ({"partner": "runs"}, 400), ({"partner": "ppo", "layout": "../../x"}, 400),
                          ({"partner": "ppo", "layout": "forced_coordination"}, 400), ({"partner": 3}, 400),

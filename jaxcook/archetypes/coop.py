@@ -21,7 +21,6 @@ from jaxcook.agents.play import play
 from jaxcook.agents.policy import BCPolicy, NetworkPolicy, PoolPolicy, pool_slots
 from jaxcook.archetypes.agent import DEFAULT_RULE, AAAgent, AAParams
 from jaxcook.archetypes.playdata import study_features
-from jaxcook.env import make_params
 from jaxcook.human.bc import load_bc
 from jaxcook.io.checkpoints import file_digest, read_metadata
 from jaxcook.io.tables import load_table
@@ -228,7 +227,7 @@ def train_coop_models(population_dir: str | Path, archetypes_path: str | Path, p
     plans = [(f"archetype{k}", k, pools[k], recipe.human_share, config) for k in range(k_arch)]
     hpoint = None
     if recipe.human_model:
-        env_params = make_params(config.layout, config.rules, horizon=config.horizon, cook_time=config.cook_time)
+        env_params = config.env_spec.params()
         gen = NetworkPolicy(init_net, imeta["obs"])
         hpoint = human_point(env_params, gen, jax.tree.map(lambda x: x[0], init_params), bc_model,
                              jax.random.PRNGKey(seed + 7), recipe.human_point_games, config.horizon)

@@ -16,6 +16,7 @@ from jaxcook.env.layouts import (
     layout_spec,
     stack_layouts,
 )
+from jaxcook.env.spec import EnvSpec, EnvSpecError
 from jaxcook.env.types import (
     EVENT_TYPES,
     NUM_ACTIONS,

@@ -13,9 +13,8 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from jaxcook.agents.loading import load_policies
+from jaxcook.agents.loading import env_spec, load_policies
 from jaxcook.agents.play import cross_play
-from jaxcook.env import Overcooked, make_params
 
 
 class EvalError(ValueError):
@@ -28,12 +27,16 @@ def crossplay_table(agent_paths, partner_paths, games: int = 20, seed: int = 0):
     p_names, partners, _, pmeta = load_policies(partner_paths)
     if (pmeta["network"], pmeta["obs"], pmeta["layout"]) != (meta["network"], meta["obs"], meta["layout"]):
         raise EvalError("agents and partners must share network, observation and layout")
-    env = Overcooked(obs=meta["obs"])
-    params = make_params(meta["layout"], meta["rules"])
-    fn = jax.jit(lambda a, p, k: cross_play(env, params, net, a, p, k, games))
+    spec = env_spec(meta)
+    diff = spec.differences(env_spec(pmeta))
+    if diff:
+        raise EvalError(f"agents and partners were trained in other envs ({'; '.join(diff)})")
+    env, params = spec.env(), spec.params()
+    fn = jax.jit(lambda a, p, k: cross_play(env, params, net, a, p, k, games, spec.horizon))
     returns = np.asarray(fn(agents, partners, jax.random.PRNGKey(seed)))  # [A, P, 2, G]
     flat = returns.reshape(returns.shape[0], returns.shape[1], -1)
-    return {"agents": a_names, "partners": p_names, "layout": meta["layout"], "games_per_seat": games,
+    return {"agents": a_names, "partners": p_names, "layout": meta["layout"], "env": spec.to_dict(),
+            "games_per_seat": games,
             "mean": flat.mean(-1), "se": flat.std(-1, ddof=1) / np.sqrt(flat.shape[-1]),
             "by_seat": returns.mean(-1)}
 

@@ -20,10 +20,10 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from jaxcook.agents.loading import checkpoint_paths, load_policies
+from jaxcook.agents.loading import checkpoint_paths, env_spec, load_policies
 from jaxcook.agents.play import jit_play_both_seats, play_both_seats
 from jaxcook.agents.policy import BCPolicy, NetworkPolicy
-from jaxcook.env import make_params
+from jaxcook.env import EnvSpec
 from jaxcook.evaluation.crossplay import EvalError
 from jaxcook.evaluation.published import LAYOUT_ORDER, PUBLISHED_2019
 from jaxcook.human.bc import bc_model_dir, load_bc
@@ -71,7 +71,7 @@ def bc_pairings(layout: str, bc_root: str | Path, games: int = 100, seed: int = 
     ``{row: (mean, se across games)}``; the same games :func:`evaluate_layout` plays for them. ``pair``: the
     already loaded :func:`_load_bc_pair` of ``bc_root``."""
     bc_pol, bc_train, h_pol, h_proxy = pair if pair is not None else _load_bc_pair(layout, bc_root, stuck_time)
-    env_params = make_params(layout, "2019")
+    env_params = EnvSpec(layout).params()  # the 2019 game: 400 steps, cook time 20
     keys = jax.random.split(jax.random.PRNGKey(seed), 8)
     play = lambda pa, a, pb, b, k: np.asarray(jit_play_both_seats(env_params, pa, a, pb, b, k, games))
     bc_h = play(bc_pol, bc_train, h_pol, h_proxy, keys[3])
@@ -115,7 +115,8 @@ def evaluate_layout(layout: str, sp_run: str | Path, ppo_bc_run: str | Path, bc_
     """``{pairing: (mean, se)}`` for one layout, plus the per-seed means under ``"seeds"``."""
     pair = _load_bc_pair(layout, bc_root, stuck_time)
     h_pol, h_proxy = pair[2:]
-    env_params = make_params(layout, "2019")
+    game = EnvSpec(layout)  # the 2019 game: 400 steps, cook time 20
+    env_params = game.params()
     keys = jax.random.split(jax.random.PRNGKey(seed), 8)
     out, seeds = {}, {}
     for name, run, kind in (("PPO_SP", sp_run, "sp"), ("PPO_BC", ppo_bc_run, "bc")):
@@ -123,6 +124,9 @@ def evaluate_layout(layout: str, sp_run: str | Path, ppo_bc_run: str | Path, bc_
         _, stacked, net, meta = load_policies(paths)
         if meta["layout"] != layout or meta.get("rules", "2019") != "2019":
             raise EvalError(f"{run}: trained on {meta['layout']} ({meta.get('rules')}), not {layout} (2019)")
+        diff = env_spec(meta).differences(game, ("horizon", "cook_time"))
+        if diff:
+            raise EvalError(f"{run}: trained in another game than the 2019 one ({'; '.join(diff)})")
         pol = NetworkPolicy(net, meta["obs"])
         with_h = np.asarray(_seed_games(env_params, pol, stacked, h_pol, h_proxy, keys[0 if kind == "sp" else 1],
                                         games))

@@ -16,10 +16,9 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from jaxcook.agents.loading import checkpoint_paths, load_policies
+from jaxcook.agents.loading import checkpoint_paths, env_spec, load_policies
 from jaxcook.agents.play import over_pairs, play
 from jaxcook.agents.policy import BCPolicy, NetworkPolicy
-from jaxcook.env import make_params
 from jaxcook.evaluation.crossplay import EvalError
 from jaxcook.human.bc import load_bc
 from jaxcook.io.checkpoints import load_checkpoint
@@ -44,7 +43,7 @@ def partner_scores(run_dir: str | Path, partner_ckpt: str | Path, layout: str, g
     net_p, params_p, meta_p = load_bc(partner_ckpt, layout=layout)
     partner = BCPolicy(net_p, obs=meta_p["obs"], stuck_time=stuck_time)
     agent = NetworkPolicy(net, meta["obs"])
-    env_params = make_params(layout, meta.get("rules", "2019"))
+    env_params = env_spec(meta).params()
     s = jax.tree.leaves(stacked)[0].shape[0]
     keys = jax.random.split(jax.random.PRNGKey(seed), s)
     ret = np.asarray(_seed_scores(env_params, agent, stacked, partner, params_p, keys, games=games))

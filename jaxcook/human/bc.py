@@ -30,7 +30,7 @@ from jaxcook.agents.loading import params_template
 from jaxcook.agents.networks import ACTIVATIONS, make_network
 from jaxcook.agents.play import jit_play_both_seats
 from jaxcook.agents.policy import BCPolicy
-from jaxcook.env import Overcooked, make_params
+from jaxcook.env import EnvSpec, Overcooked
 from jaxcook.env.interop import state_from_arrays
 from jaxcook.env.layouts import canonical_name
 from jaxcook.human.data import LayoutTransitions, load_human_data
@@ -125,7 +125,7 @@ class BCDataset:
 def featurize_states(states: dict, layout: str, obs: str, rules: str = "2019", chunk: int = 8192) -> np.ndarray:
     """float32 [N, 2, D]: both players' featurized observations of recorded states (jitted, in chunks of
     ``chunk`` rows, the last one padded: one compiled program per layout and observation)."""
-    params = make_params(layout, rules)
+    params = EnvSpec(layout, rules, obs=obs).params()
     n = len(states["time"])
     out = []
     for start in range(0, n, chunk):
@@ -264,7 +264,7 @@ def bc_metadata(result: BCResult, data: BCDataset, epoch: int, **extra) -> dict:
                                                  for k, v in dataclasses.asdict(c).items()},
             "epoch": epoch, "best_epoch": result.best_epoch, "val_loss": result.history["val_loss"][i],
             "val_acc": result.history["val_acc"][i], "train_loss": result.history["train_loss"][i],
-            "samples": len(data), **extra}
+            "samples": len(data), "env": EnvSpec(data.layout, c.rules, obs=c.obs).to_dict(), **extra}
 
 
 def save_bc(result: BCResult, data: BCDataset, out_dir: str | Path, **extra) -> dict[str, Path]:
@@ -287,9 +287,10 @@ def load_bc(path: str | Path, layout: str | None = None):
 
         raise CheckpointError(f"{path}: not a BC checkpoint (kind={meta.get('kind')!r})")
     network = make_network("bc", hidden=tuple(meta["hidden"]), activation=meta.get("activation", "relu"))
-    template = params_template(network, meta["obs"], meta["layout"], dtype=jnp.float32)
+    spec = EnvSpec.from_metadata(meta)  # the 2019 game (400 steps, cook time 20) for models saved before specs
+    template = params_template(network, spec, dtype=jnp.float32)
     params, meta = load_checkpoint(path, template=template, expect={"layout": layout} if layout else None)
-    return network, params, meta
+    return network, params, {**meta, "env": spec.to_dict()}
 
 
 # ------------------------------------------------------------------------------------------------- jobs
@@ -357,7 +358,7 @@ def train_bc_job(layout: str, split: str, root: str | Path, config: BCConfig = B
     seconds = time.time() - t0
     paths = save_bc(result, data, out, split=split)
     policy = BCPolicy(result.network, obs=config.obs)
-    env_params = make_params(layout, config.rules)
+    env_params = EnvSpec(layout, config.rules, obs=config.obs).params()
     ret = np.asarray(jit_play_both_seats(env_params, policy, result.params, policy, result.params,
                                          jax.random.PRNGKey(config.seed), eval_games))
     i = result.best_epoch - 1

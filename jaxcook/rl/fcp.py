@@ -17,7 +17,6 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxcook.agents.play import cross_play
-from jaxcook.env import Overcooked, make_params
 from jaxcook.rl.cli import checkpoint_labels, evaluation_table, markdown_table, where_curve
 from jaxcook.rl.distributed import is_lead
 from jaxcook.rl.ppo import PartnerSpec, PPOConfig
@@ -70,8 +69,7 @@ def evaluate_with_population(stage1: RunResult, stage2: RunResult, games: int, s
     cfg = stage1.config
     pop, _ = population_params(stage1)
     agent = jax.tree.map(lambda x: jnp.asarray(x)[:1], stage2.params)  # the one FCP seed, as a population of 1
-    env = Overcooked(obs=cfg.obs)
-    env_params = make_params(cfg.layout, cfg.rules, horizon=cfg.horizon, cook_time=cfg.cook_time)
+    env, env_params = cfg.env_spec.env(), cfg.env_spec.params()
     play = jax.jit(lambda a, p, k: cross_play(env, env_params, stage1.network, a, p, k, games, cfg.horizon))
     return np.asarray(play(agent, pop, jax.random.PRNGKey(seed)))[0]
 

@@ -26,7 +26,7 @@ from flax import struct
 
 from jaxcook.agents.networks import make_network
 from jaxcook.agents.policy import NetworkPolicy
-from jaxcook.env import Overcooked, make_params
+from jaxcook.env import EnvSpec, Overcooked
 from jaxcook.env.types import EVENT_TYPES, NUM_EVENTS
 from jaxcook.io.config import build_config
 
@@ -82,6 +82,11 @@ class PPOConfig:
     # game's reward only
     biased_reward: str = "none"
     biased_scale: float = 10.0
+
+    @property
+    def env_spec(self) -> EnvSpec:
+        """What the learner plays in (stored whole in every checkpoint and the run's ``run.json``)."""
+        return EnvSpec(self.layout, self.rules, self.horizon, self.cook_time, self.obs)
 
     @property
     def steps_per_update(self) -> int:
@@ -352,8 +357,7 @@ def make_trainer(config: PPOConfig, partner: PartnerSpec | None = None) -> Train
     """
     self_play = partner is None
     config = config.validate(self_play)
-    env = Overcooked(obs=config.obs)
-    env_params = make_params(config.layout, config.rules, horizon=config.horizon, cook_time=config.cook_time)
+    env, env_params = config.env_spec.env(), config.env_spec.params()
     network = make_network(config.network, hidden=config.hidden)
     tx = make_optimizer(config)
     n = config.num_envs

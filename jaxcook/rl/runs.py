@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import json
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -21,7 +20,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxcook.agents.play import play_games
-from jaxcook.env import Overcooked, make_params
+from jaxcook.agents.rundir import RunDir
+from jaxcook.env import EnvSpec
 from jaxcook.env.types import EVENT_TYPES
 from jaxcook.io.checkpoints import CheckpointError, load_checkpoint, read_metadata, save_checkpoint
 from jaxcook.rl.distributed import agree, broadcast_tree, is_lead, on_lead, process_count, to_host
@@ -46,6 +46,15 @@ def _with_defaults(d: dict) -> dict:
     """A saved config dict with fields added since it was written filled in: at the value runs trained with
     before the field existed (``_BEFORE_FIELD``), else at the default."""
     return {**config_dict(PPOConfig()), **_BEFORE_FIELD, **d}
+
+
+def _run_identity(old: dict) -> dict:
+    """A saved ``run.json`` as this version writes it: config fields added since filled in (``_with_defaults``),
+    and the env spec (stored since it was introduced) derived from the config where the run predates it."""
+    old = {**old, "config": _with_defaults(old.get("config", {}))}
+    if "env" not in old:
+        old["env"] = EnvSpec.from_metadata({"config": old["config"]}).to_dict()
+    return old
 
 
 @dataclasses.dataclass
@@ -125,16 +134,15 @@ def _open_run(run_dir: Path, meta: dict, config: PPOConfig, seeds: list[int], al
               processes: int) -> dict:
     """The lead's look at the run directory: refuse another run, a finished one (unless allowed) or a resume over
     another process count; then write ``run.json``. Nothing is written before every check has passed."""
-    run_file = run_dir / "run.json"
-    if run_file.exists():
-        old = json.loads(run_file.read_text())
-        old["config"] = _with_defaults(old.get("config", {}))
+    rd = RunDir(run_dir)
+    if rd.run_file.exists():
+        old = _run_identity(rd.read_run())
         if old != meta:
             diff = sorted(k for k in set(old["config"]) | set(meta["config"])
                           if old["config"].get(k) != meta["config"].get(k))
             raise RunError(f"{run_dir} holds another run (config differs in {diff or ['seeds/kind/partner']}); "
                            "use a new --run-dir, or the same settings to resume")
-    state_file = run_dir / "train_state.ckpt"
+    state_file = rd.state_file
     out = {"finished": False, "resume": False, "wall_seconds": 0.0}
     if state_file.exists():
         saved = read_metadata(state_file)
@@ -152,18 +160,8 @@ def _open_run(run_dir: Path, meta: dict, config: PPOConfig, seeds: list[int], al
                            f"(this is {processes}), or use a new --run-dir (a run is reproducible on the layout "
                            "it started with)")
         out["resume"] = not out["finished"]
-    run_dir.mkdir(parents=True, exist_ok=True)
-    run_file.write_text(json.dumps(meta, indent=1))
+    rd.write_run(meta)
     return out
-
-
-def _kept_paths(pop_dir: Path, seeds: list[int]) -> dict:
-    paths = {}
-    for path in sorted(pop_dir.glob("seed*_ckpt*.ckpt")):
-        seed, j = (int(v) for v in path.stem.replace("seed", "").split("_ckpt"))
-        if seed in seeds:
-            paths[(seed, j)] = path
-    return paths
 
 
 def _quiet(_: str) -> None:
@@ -327,8 +325,7 @@ def _build_programs(config: PPOConfig, partner: PartnerSpec | None, eval_games: 
     trainer = make_trainer(config, partner)
     init, chunk, network = trainer.init, trainer.train_chunk, trainer.network
     chunk_v = SplitChunk(trainer, config, replicated_sharding()) if one_device else _seed_chunk(chunk, None)
-    env = Overcooked(obs=config.obs)
-    env_params = make_params(config.layout, config.rules, horizon=config.horizon, cook_time=config.cook_time)
+    env, env_params = config.env_spec.env(), config.env_spec.params()
     eval_fn = jax.jit(jax.vmap(lambda p, k: play_games(env, env_params, network, p, network, p, k, eval_games, 0,
                                                        horizon=config.horizon)))
     return jax.jit(jax.vmap(init), compiler_options=program_options("init")), chunk, network, chunk_v, eval_fn
@@ -418,7 +415,7 @@ def train_population(
         raise RunError(f"seeds must be one or more distinct integers, got {seeds}")
     if max_updates is not None and max_updates < 1:
         raise RunError(f"max_updates is >= 1 (or None: to the end), got {max_updates}")
-    meta = {"config": config_dict(config), "seeds": seeds, "kind": kind}
+    meta = {"config": config_dict(config), "seeds": seeds, "kind": kind, "env": config.env_spec.to_dict()}
     if partner_info is not None:
         meta["partner"] = partner_info
     if init_info is not None:
@@ -444,9 +441,8 @@ def train_population(
     ts = init_v(init_keys)
     if init_params is not None:  # a fine-tune: the learners start from these params (Adam's fresh state is zeros)
         ts = _warm_start(ts, init_params, len(seeds))
-    state_file = run_dir / "train_state.ckpt"
-    metrics_file = run_dir / "metrics.ckpt"
-    pop_dir = run_dir / "population"
+    rd = RunDir(run_dir)
+    state_file, metrics_file = rd.state_file, rd.metrics_file
     loaded: dict = {}
 
     def load():  # the lead: the saved state (to resume) and the metrics so far
@@ -489,10 +485,11 @@ def train_population(
             else:
                 returns = np.asarray(metrics["episode_return"][:, update])[:, None]
             for i, seed in enumerate(seeds):
-                path = pop_dir / f"seed{seed}_ckpt{int(j)}.ckpt"
+                path = rd.checkpoint(seed, int(j))
                 save_checkpoint(path, jax.tree.map(lambda x, i=i: x[i], params_j), {
                     "kind": kind, "layout": config.layout, "rules": config.rules, "obs": config.obs,
                     "network": config.network, "hidden": list(config.hidden), "config": meta["config"],
+                    "env": meta["env"],
                     "seed": seed, "checkpoint": int(j), "update": update + 1,
                     "env_steps": (update + 1) * config.steps_per_update,
                     "eval_return_mean": float(returns[i].mean()), "eval_games": int(returns.shape[1]),
@@ -504,7 +501,7 @@ def train_population(
         save_checkpoint(state_file, host_ts, {"config": meta["config"], "seeds": seeds, "updates_done": done,
                                               "processes": processes, "devices": jax.device_count(),
                                               "wall_seconds": wall})
-        _plot_curve(run_dir / "learning_curve.png", metrics, seeds, config, title)
+        _plot_curve(rd.curve_file, metrics, seeds, config, title)
         return written
 
     ckpt_paths, t0 = {}, time.time()
@@ -533,7 +530,7 @@ def train_population(
     template = jax.tree.map(lambda x: np.zeros(x.shape[1:], x.dtype), ts.params)
 
     def load_kept():  # the lead: every kept checkpoint of the run, from this session and earlier ones
-        paths = {**_kept_paths(pop_dir, seeds), **ckpt_paths}
+        paths = {**rd.kept(seeds), **ckpt_paths}
         loaded["kept"], evals, games = [], [], 0
         for key in sorted(paths):
             try:
@@ -589,8 +586,7 @@ def _warm_start(ts, init_params, seeds: int):
 
 def load_population(run_dir: str | Path, template=None) -> tuple[list, list[dict]]:
     """All kept checkpoints of a run, sorted by (seed, checkpoint): (params list, metadata list)."""
-    paths = sorted(Path(run_dir, "population").glob("seed*_ckpt*.ckpt"),
-                   key=lambda p: tuple(int(v) for v in p.stem.replace("seed", "").split("_ckpt")))
+    paths = list(RunDir(run_dir).kept().values())
     if not paths:
         raise RunError(f"{run_dir}: no population checkpoints in population/")
     out = [load_checkpoint(p, template=template) for p in paths]

@@ -3,10 +3,11 @@
 :func:`load_study` reads it (standard-library ``tomllib``) and returns a frozen :class:`Study`, or raises
 :class:`StudyError` with the file and the dotted key of the first problem (``agents[2].label: ...``): a wrong
 type or range, an unknown key, a duplicate or revealing label, a Likert scale without anchors at its ends, an
-unknown layout, an agent source that is missing or not what it claims to be. Nothing is loaded (no
-checkpoint, no jax array): the web layer loads the agents' ``spec`` with ``jaxcook.web.load_partner`` at its
-start. :func:`validate_answer` checks one questionnaire answer against its question (the web layer calls it
-on every answer it receives); :func:`validate_answers` checks one page of them.
+unknown layout, an agent source that is missing or not what it claims to be (the grammar of sources is
+:mod:`jaxcook.sources`'s, the play server's). Nothing is loaded (no checkpoint, no jax array): the web layer
+loads the agents' ``spec`` with ``jaxcook.web.load_partner`` at its start. :func:`validate_answer` checks one
+questionnaire answer against its question (the web layer calls it on every answer it receives);
+:func:`validate_answers` checks one page of them.
 
 The keys, their types, defaults and ranges are documented in ``docs/human_study.md``; ``example.toml`` beside
 this module (:func:`example_path`) is the AA study's file, complete.
@@ -15,7 +16,6 @@ this module (:func:`example_path`) is the AA study's file, complete.
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import re
 from collections.abc import Mapping, Sequence
@@ -30,6 +30,7 @@ except ModuleNotFoundError:  # Python 3.10: the same parser under its package na
     import tomli as tomllib
 
 from jaxcook.env.layouts import LayoutError, canonical_name
+from jaxcook.sources import SOURCE_KINDS, AgentSource
 from jaxcook.study.assignment import Counterbalance
 
 #: the play server's default tick rate (``jaxcook.web.DEFAULT_TICK_HZ``: the 2019 trials' ~6.7 steps/s)
@@ -37,7 +38,6 @@ DEFAULT_TICK_HZ = 6.67
 #: the simulator's rule sets (``jaxcook.env.make_params``)
 RULES = ("2019", "interact")
 #: what an agent's ``source`` may turn out to be (its optional ``kind`` must match)
-SOURCE_KINDS = ("random", "scripted", "aa", "run", "fcp", "bc", "checkpoint", "human")
 QUESTION_TYPES = ("likert", "text", "choice", "attention")
 #: what a failed attention check leads to: the study ends for the person (the ``screened_out`` outcome), or
 #: the answer is kept (and counted in the exports) and the study goes on
@@ -528,73 +528,14 @@ def _text(r: _Reader, k: str, root: Path, default=_MISSING) -> str:
     return r.str(k, max_len=_MAX_TEXT).strip()
 
 
-def _checkpoints_in(d: Path) -> list[Path]:
-    return sorted(d.glob("seed*_ckpt*.ckpt")) if d.is_dir() else []
-
-
 def source_kind(source: str, root: Path) -> tuple[str, str]:
-    """``(kind, spec)`` of an agent source, found on disk without loading it (the rules of
-    ``jaxcook.web.load_partner``): ``random``, ``scripted[:EPS]``, a ``coop.json`` (or a directory holding one)
-    of the AA agent, a BC model directory (``model.ckpt``), an FCP run (``stage2/population``), a training run
-    (``population/``), or one checkpoint file. Relative paths are relative to ``root``; ``spec`` is absolute.
-    Raises ``ValueError`` saying what is wrong."""
-    head, _, arg = source.partition(":")
-    if source == "random":
-        return "random", "random"
-    if source == "human":  # another participant at the same stage of the study, paired by the flow
-        return "human", "human"
-    if head == "scripted":
-        if arg:
-            try:
-                eps = float(arg)
-            except ValueError:
-                raise ValueError(f"scripted:EPSILON needs a number, got {arg!r}") from None
-            if not 0.0 <= eps <= 1.0:
-                raise ValueError(f"scripted:EPSILON must be in [0, 1], got {arg}")
-        return "scripted", source
-    path = Path(source).expanduser()
-    path = (path if path.is_absolute() else root / path).resolve()
-    if path.is_file() and path.suffix == ".json":
-        _check_coop(path)
-        return "aa", str(path)
-    if path.is_file():
-        if path.stat().st_size == 0:
-            raise ValueError(f"{path} is an empty file, not a checkpoint")
-        return "checkpoint", str(path)
-    if path.is_dir():
-        if (path / "coop.json").is_file():
-            _check_coop(path / "coop.json")
-            return "aa", str(path)
-        if (path / "model.ckpt").is_file():
-            return "bc", str(path)
-        if (path / "stage2" / "population").is_dir():
-            if not _checkpoints_in(path / "stage2" / "population"):
-                raise ValueError(f"{path}: an FCP run with no checkpoints in stage2/population/")
-            return "fcp", str(path)
-        if (path / "population").is_dir():
-            if not _checkpoints_in(path / "population"):
-                raise ValueError(f"{path}: a run with no checkpoints (seed*_ckpt*.ckpt) in population/")
-            return "run", str(path)
-        raise ValueError(f"{path} is a directory, but not a run (population/), an FCP run (stage2/), a BC model "
-                         "(model.ckpt) or an AA agent (coop.json)")
-    raise ValueError(f"{source}: no such file or directory (relative to {root}), and not 'random' or "
-                     "'scripted[:EPS]'")
-
-
-def _check_coop(path: Path) -> None:
-    try:
-        d = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise ValueError(f"{path}: not a readable coop.json ({e})") from None
-    models = d.get("models") if isinstance(d, dict) else None
-    if not isinstance(models, list) or not models or not isinstance(d.get("archetypes"), list):
-        raise ValueError(f"{path} is not a coop.json of train/coop.py (no 'models' and 'archetypes')")
-    for i, m in enumerate(models):
-        model = m.get("model") if isinstance(m, dict) else None
-        # jaxcook.archetypes.coop.load_aa_agent opens these as written: relative to the server's directory
-        if not isinstance(model, str) or not Path(model).expanduser().is_file():
-            raise ValueError(f"{path}: models[{i}].model {model!r} is not a file (relative paths in a coop.json "
-                             "are relative to the directory the server starts in)")
+    """``(kind, spec)`` of an agent source, found on disk without loading it (:meth:`jaxcook.sources.AgentSource.parse`,
+    the grammar ``jaxcook.web.load_partner`` reads): ``random``, ``human``, ``scripted[:EPS]``, ``zoo:KIND/LAYOUT``,
+    a ``coop.json`` (or a directory holding one) of the AA agent, a BC model directory (``model.ckpt``), an FCP run
+    (``stage2/population``), a training run (``population/``), or one checkpoint file. Relative paths are relative
+    to ``root``; ``spec`` is absolute. Raises ``ValueError`` saying what is wrong."""
+    src = AgentSource.parse(source, root)
+    return src.kind, src.spec
 
 
 def _words(s: str) -> set[str]:

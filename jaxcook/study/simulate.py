@@ -23,7 +23,7 @@ import jax
 import numpy as np
 
 from jaxcook.agents.scripted import greedy_action
-from jaxcook.env import make_params
+from jaxcook.env import EnvSpec
 from jaxcook.env.interop import state_from_arrays
 from jaxcook.env.layouts import build_layout, layout_spec
 from jaxcook.env.types import Action
@@ -173,7 +173,7 @@ class SimulatedParticipant:
         self._last_game = v["game"]
         layout = v["layout"]
         if layout not in self._layouts:
-            params = make_params(layout)
+            params = EnvSpec(layout, obs=None).params()
             terrain = np.asarray(build_layout(layout_spec(layout)).terrain)
             self._layouts[layout] = (params, terrain)
         params, terrain = self._layouts[layout]

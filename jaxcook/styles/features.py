@@ -45,10 +45,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxcook.agents.loading import checkpoint_paths, load_policies
+from jaxcook.agents.loading import checkpoint_paths, env_spec, load_policies
 from jaxcook.agents.play import play_with_stats
 from jaxcook.agents.policy import BCPolicy, NetworkPolicy
-from jaxcook.env import EnvParams, make_params
+from jaxcook.env import EnvParams, EnvSpec
 from jaxcook.env.dynamics import transition
 from jaxcook.env.interop import state_from_arrays
 from jaxcook.env.layouts import UNREACHABLE, Tile, canonical_name
@@ -291,9 +291,9 @@ def _style_counts(parts: Sequence[tuple[str, object]], rules: str, min_steps: in
     fields = parts[0][1].states.keys()
     states = {k: np.concatenate([t.states[k] for _, t in parts]) for k in fields}
     actions = np.concatenate([t.actions for _, t in parts])
-    counts = np.asarray(replayed_counts(state_from_arrays(states), jnp.asarray(actions),
-                                        jnp.asarray(np.concatenate(segments), jnp.int32), make_params(layout, rules),
-                                        num_segments=offset)[0])
+    segment_ids = jnp.asarray(np.concatenate(segments), jnp.int32)
+    counts = np.asarray(replayed_counts(state_from_arrays(states), jnp.asarray(actions), segment_ids,
+                                        EnvSpec(layout, rules).params(), num_segments=offset)[0])
     tables, start = [], 0
     for (source, t), i, seg in zip(parts, ids, segments):
         score = np.zeros(len(i), np.float32)
@@ -393,13 +393,16 @@ def population_style_table(env_params, layout: str, policy, stacked_params, name
     return StyleTable.concat(tables)
 
 
-def agent_style_table(run_dirs: Sequence[str], games: int, horizon: int = 400, seed: int = 0,
+def agent_style_table(run_dirs: Sequence[str], games: int, horizon: int | None = None, seed: int = 0,
                       partner_bc: str | None = None) -> StyleTable:
     """The final checkpoint of every seed in ``run_dirs``' populations, each playing with itself or, with
-    ``partner_bc`` (a BC checkpoint), with that BC model (the agent's own rows only)."""
+    ``partner_bc`` (a BC checkpoint), with that BC model (the agent's own rows only), in the env the agents were
+    trained in (their env spec; ``horizon``: games of another length)."""
 
     names, stacked, net, meta = load_policies(checkpoint_paths(run_dirs, final_only=True))
-    params = make_params(meta["layout"], meta["rules"])
+    spec = env_spec(meta)
+    horizon = spec.horizon if horizon is None else horizon
+    params = spec.params()
     partner = partner_params = None
     if partner_bc:
 

@@ -22,7 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxcook.env import make_params, transition
+from jaxcook.env import EnvSpec, transition
 from jaxcook.env.interop import state_from_arrays, state_to_dict
 from jaxcook.env.layouts import DIRECTIONS, build_layout, layout_spec
 from jaxcook.env.render import render_episode_gif
@@ -77,7 +77,7 @@ class RecordedGame:
     @property
     def params(self) -> EnvParams:
         cook_time = int(self.config.get("cook_time", 20))
-        return make_params(self.layout, self.config.get("rules", "2019"), cook_time=cook_time)
+        return EnvSpec(self.layout, self.config.get("rules", "2019"), cook_time=cook_time, obs=None).params()
 
     @property
     def terrain(self) -> np.ndarray:

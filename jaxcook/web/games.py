@@ -27,7 +27,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxcook.env import Overcooked, make_params, transition
+from jaxcook.env import EnvSpec, Overcooked, transition
 from jaxcook.env.dynamics import empty_state
 from jaxcook.env.layouts import LayoutError, build_layout, canonical_name, layout_spec, layout_text, stack_layouts
 from jaxcook.env.types import Action, EnvParams, State
@@ -249,7 +249,7 @@ class TickEngine:
         key = (layout, rules, cook_time, horizon)
         if key not in self._rows:
             lay = jax.tree.map(lambda x: x[self.index(layout)], self.table)
-            self._rows[key] = make_params(lay, rules, cook_time=cook_time, horizon=horizon)
+            self._rows[key] = EnvSpec(layout, rules, horizon, cook_time, obs=None).params(layout=lay)
         return self._rows[key]
 
     def start_state(self, layout: str) -> State:

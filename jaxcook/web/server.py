@@ -607,6 +607,9 @@ class PlayServer:
             if s != HUMAN and self.partners[s].layout not in (None, config.layout):
                 p = self.partners[s]
                 raise GameConfigError(f"partner {s!r} was trained on {p.layout}; it cannot play {config.layout}")
+            why = None if s == HUMAN else self.partners[s].mismatch(config.rules, config.cook_time, config.steps)
+            if why:
+                raise GameConfigError(why)
         seats = [i for i, s in enumerate(config.seats) if s == HUMAN]
         humans = list(humans) + [None] * (len(seats) - len(humans))
         if len(humans) != len(seats):

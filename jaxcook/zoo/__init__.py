@@ -22,8 +22,9 @@ from typing import Any
 
 import jax
 
-from jaxcook.agents.loading import load_policies
+from jaxcook.agents.loading import env_spec, load_policies
 from jaxcook.agents.policy import BCPolicy, NetworkPolicy
+from jaxcook.env import EnvSpec
 from jaxcook.env.layouts import LayoutError, canonical_name
 from jaxcook.human.bc import load_bc
 from jaxcook.io.checkpoints import read_metadata
@@ -47,6 +48,7 @@ class ZooAgent:
     params: Any = dataclasses.field(compare=False, hash=False, repr=False)
     card: dict = dataclasses.field(compare=False, hash=False, repr=False, default_factory=dict)
     path: Path | None = None
+    env: EnvSpec | None = None  # what it was trained in (its checkpoint's env spec)
 
     @property
     def description(self) -> str:
@@ -93,6 +95,12 @@ def _path(name: str, kind: str, layout: str, root: Path) -> Path:
     return path
 
 
+def locate(name: str, root: Path = ZOO_DIR) -> Path:
+    """The checkpoint of a zoo agent, found without loading it (:class:`ZooError` for a name the zoo lacks)."""
+    kind, layout = _parse(name)
+    return _path(name, kind, layout, root)
+
+
 def load(name: str, layout: str | None = None, root: Path = ZOO_DIR) -> ZooAgent:
     """A zoo agent by name (``zoo:KIND/LAYOUT`` or ``KIND/LAYOUT``). ``layout``: the layout it is to play; one it
     was not trained on is refused (a zoo agent plays only its own layout)."""
@@ -117,4 +125,4 @@ def load(name: str, layout: str | None = None, root: Path = ZOO_DIR) -> ZooAgent
         policy = NetworkPolicy(network, meta["obs"])
     card_file = path.parent / "card.json"
     info = json.loads(card_file.read_text()) if card_file.is_file() else {}
-    return ZooAgent(f"{kind}/{lay}", kind, lay, policy, params, info, path)
+    return ZooAgent(f"{kind}/{lay}", kind, lay, policy, params, info, path, env_spec(meta))

@@ -22,7 +22,8 @@ import jax
 import numpy as np
 
 from jaxcook.agents.play import jit_play_both_seats
-from jaxcook.env import make_params
+from jaxcook.agents.rundir import RunDir
+from jaxcook.env import EnvSpec
 from jaxcook.env.layouts import layout_spec
 from jaxcook.io.checkpoints import read_metadata
 from jaxcook.zoo import PREFIX, ZOO_DIR, ZooAgent, ZooError, load
@@ -33,7 +34,7 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 def _final(population: Path) -> Path:
-    paths = sorted(population.glob("seed0_ckpt*.ckpt"), key=lambda p: int(p.stem.split("_ckpt")[1]))
+    paths = list(RunDir(population.parent).kept(seeds=[0]).values())
     if not paths:
         raise ZooError(f"{population}: no seed0 checkpoints (has the run finished?)")
     return paths[-1]
@@ -54,18 +55,18 @@ def sources(runs: Path, layout: str) -> dict[str, tuple[Path, list[str]]]:
         if where.suffix == ".ckpt":
             if where.is_file():
                 out[kind] = (where, cmd)
-        elif where.is_dir() and any(where.glob("seed0_ckpt*.ckpt")) and _finished(where.parent):
+        elif where.is_dir() and RunDir(where.parent).kept(seeds=[0]) and _finished(where.parent):
             out[kind] = (_final(where), cmd)
     return out
 
 
 def _finished(run_dir: Path) -> bool:
     """Whether a run kept all its checkpoints (the last is its final one)."""
-    meta = run_dir / "run.json"
-    if not meta.is_file():
+    run = RunDir(run_dir)
+    meta = run.read_run()
+    if meta is None:
         return False
-    wanted = len(json.loads(meta.read_text())["config"]["checkpoint_fractions"])
-    return len(list((run_dir / "population").glob("seed0_ckpt*.ckpt"))) >= wanted
+    return len(run.kept(seeds=[0])) >= len(meta["config"]["checkpoint_fractions"])
 
 
 def pair_key(seed: int, a: str, b: str) -> jax.Array:
@@ -75,7 +76,7 @@ def pair_key(seed: int, a: str, b: str) -> jax.Array:
 
 def replay_chunk(a: ZooAgent, b: ZooAgent, seed: int, chunk: int) -> np.ndarray:
     """float32 [2, CHUNK]: chunk ``chunk`` of the games of ``a`` with ``b`` (``a`` in seat 0, then seat 1)."""
-    params = make_params(a.layout)
+    params = a.env.params()
     key = jax.random.fold_in(pair_key(seed, a.name, b.name), chunk)
     return np.asarray(jit_play_both_seats(params, a.policy, a.params, b.policy, b.params, key, CHUNK))
 
@@ -96,7 +97,7 @@ def _commit() -> str:
 
 
 def env_spec(layout: str) -> dict:
-    p = make_params(layout)
+    p = EnvSpec(layout, obs=None).params()
     return {"layout": layout, "grid": list(layout_spec(layout).grid), "rules": "2019", "horizon": int(p.horizon),
             "cook_time": int(p.cook_time), "soup_value": float(p.soup_value),
             "shaped_rewards": {"onion_in_pot": float(p.onion_in_pot_reward),
