@@ -13,12 +13,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxcook.agents.policy import NetworkPolicy, Policy
+from jaxcook.agents.seats import joint_action, observe_all, observers, seat_act
 from jaxcook.env import EnvParams, Overcooked
 from jaxcook.env.types import State
-
-
-def _observers(*policies: Policy) -> dict:
-    return {p.obs: Overcooked(obs=p.obs).observe for p in policies if p.obs is not None}
 
 
 def play(params: EnvParams, policy_a: Policy, params_a, policy_b: Policy, params_b, key, num_games: int,
@@ -41,7 +38,7 @@ def play_with_stats(params: EnvParams, policy_a: Policy, params_a, policy_b: Pol
     :mod:`jaxcook.styles.features`).
     """
     n = num_games
-    observe = _observers(policy_a, policy_b)
+    observe = observers(policy_a, policy_b)
     env = Overcooked()
     seat_a = jnp.asarray(seat_a, jnp.int32)
     seats_a = jnp.full((n,), seat_a, jnp.int32)
@@ -50,21 +47,18 @@ def play_with_stats(params: EnvParams, policy_a: Policy, params_a, policy_b: Pol
     def body(carry, _):
         state, ca, cb, key, stats = carry
         key, ka, kb = jax.random.split(key, 3)
-        obs = {name: jax.vmap(fn, in_axes=(0, None))(state, params) for name, fn in observe.items()}
-        oa = jnp.take(obs[policy_a.obs], seat_a, axis=1) if policy_a.obs is not None else None
-        ob = jnp.take(obs[policy_b.obs], 1 - seat_a, axis=1) if policy_b.obs is not None else None
-        act_a, ca = policy_a.act(params_a, oa, state, seats_a, ca, ka, params)
-        act_b, cb = policy_b.act(params_b, ob, state, seats_b, cb, kb, params)
-        joint = jnp.where(seat_a == 0, jnp.stack([act_a, act_b], -1), jnp.stack([act_b, act_a], -1))
-        new, info = jax.vmap(env.step_env, in_axes=(0, 0, None))(state, joint.astype(jnp.int32), params)
+        obs = observe_all(observe, state, params)
+        act_a, ca = seat_act(policy_a, params_a, obs, state, seats_a, ca, ka, params)
+        act_b, cb = seat_act(policy_b, params_b, obs, state, seats_b, cb, kb, params)
+        joint = joint_action(seat_a, act_a, act_b)
+        new, info = jax.vmap(env.step_env, in_axes=(0, 0, None))(state, joint, params)
         moved = jnp.any(jnp.take(new.pos, seat_a, axis=1) != jnp.take(state.pos, seat_a, axis=1), axis=-1)
         is_move = act_a < 4
         stats = {**stats, "collisions": stats["collisions"] + info.collided.astype(jnp.int32),
                  "idle_a": stats["idle_a"] + (act_a == 4).astype(jnp.int32),
                  "blocked_a": stats["blocked_a"] + (is_move & ~moved).astype(jnp.int32)}
         if record is not None:
-            stats["record"] = stats["record"] + jax.vmap(record, in_axes=(0, 0, 0, None))(
-                state, joint.astype(jnp.int32), info, params)
+            stats["record"] = stats["record"] + jax.vmap(record, in_axes=(0, 0, 0, None))(state, joint, info, params)
         return (new, ca, cb, key, stats), None
 
     key, k0 = jax.random.split(key)

@@ -1,4 +1,6 @@
-"""PPO, end to end in JAX: ``make_train(config)`` returns a pure ``train(key)`` (jit it, vmap it over seeds).
+"""PPO, end to end in JAX: ``make_trainer(config, partner)`` returns a :class:`Trainer` of pure functions, ``init(key)``
+and ``train_chunk(state, k, partner_params)`` (``collect`` and ``learn`` for one update), to vmap over seeds and jit;
+:mod:`jaxcook.rl.runs` drives them over a budget, chunk by chunk.
 
 One update = a rollout of ``rollout_len`` steps in ``num_envs`` games (``lax.scan``), GAE, then
 ``update_epochs`` passes of ``num_minibatches`` minibatch steps of the clipped PPO objective (Adam, global
@@ -8,8 +10,9 @@ as in the 2019 paper. Games end only at the horizon, a truncation: the value of 
 bootstraps the return (computed only on the steps where some game ends, outside ``vmap``, so it is free on
 the other 399 steps).
 
-Self-play: the learner plays both seats (two data streams per game). Partner play: see
-:mod:`jaxcook.rl.partners`; the learner takes one seat, drawn per episode.
+Self-play: the learner plays both seats (two data streams per game). Partner play: a population of a policy
+(:class:`PartnerSpec`, scheduled by :func:`scheduled_partner`); the learner takes one seat, drawn per episode, the
+partner's move taken through :mod:`jaxcook.agents.seats`.
 """
 
 from __future__ import annotations
@@ -26,7 +29,8 @@ from flax import struct
 
 from jaxcook.agents.networks import make_network
 from jaxcook.agents.policy import NetworkPolicy
-from jaxcook.env import EnvSpec, Overcooked
+from jaxcook.agents.seats import joint_action, observe_all, observers, seat_view
+from jaxcook.env import EnvSpec
 from jaxcook.env.types import EVENT_TYPES, NUM_EVENTS
 from jaxcook.io.config import build_config
 
@@ -375,7 +379,7 @@ def make_trainer(config: PPOConfig, partner: PartnerSpec | None = None) -> Train
             raise ValueError(f"a {config.partner_schedule} schedule over {partner.size} partners x {rounds} round(s) "
                              f"needs >= {partner.size * rounds} updates; the run has {config.num_updates}")
         policy = partner.policy
-        partner_obs_fn = Overcooked(obs=policy.obs).observe if policy.obs is not None else None
+        partner_obs = observers(policy)  # {} for a policy that reads the state
         # env groups, one partner each; a sequential schedule whose pool does not divide the envs plays its
         # one partner of the update as a single group
         groups = partner.size if n % partner.size == 0 else 1
@@ -422,21 +426,19 @@ def make_trainer(config: PPOConfig, partner: PartnerSpec | None = None) -> Train
         """[N, 2, ...] -> the learner's streams: both seats (self-play) or its seat per env."""
         if self_play:
             return obs.reshape((s,) + obs.shape[2:])
-        return jnp.take_along_axis(obs, seat.reshape((n, 1) + (1,) * (obs.ndim - 2)), axis=1)[:, 0]
+        return seat_view(obs, seat)
 
     def partner_actions(partner_params, env_state, seat, perm, pcarry, key):
         """The partner seat's actions: each env group's partner (perm) acts on its batch of envs."""
         pseat = 1 - seat
-        if partner_obs_fn is not None:
-            pobs = jax.vmap(partner_obs_fn, in_axes=(0, None))(env_state, env_params)  # [N, 2, ...]
-            pobs = jnp.take_along_axis(pobs, pseat.reshape((n, 1) + (1,) * (pobs.ndim - 2)), axis=1)[:, 0]
+        if partner_obs:
+            pobs = seat_view(observe_all(partner_obs, env_state, env_params)[policy.obs], pseat)
         else:
             pobs = jnp.zeros((n,), jnp.int8)
         to_groups = lambda x: x.reshape((groups, g) + x.shape[1:])
         group_params = jax.tree.map(lambda p: p[perm[:groups]], partner_params)
         keys = jax.random.split(key, groups)
-        act = lambda p, o, st, se, c, k: policy.act(p, o if partner_obs_fn is not None else None,
-                                                    st, se, c, k, env_params)
+        act = lambda p, o, st, se, c, k: policy.act(p, o if partner_obs else None, st, se, c, k, env_params)
         actions, pcarry = jax.vmap(act)(group_params, to_groups(pobs), jax.tree.map(to_groups, env_state),
                                         to_groups(pseat), jax.tree.map(to_groups, pcarry), keys)
         return actions.reshape(n), jax.tree.map(lambda x: x.reshape((n,) + x.shape[2:]), pcarry)
@@ -468,12 +470,12 @@ def make_trainer(config: PPOConfig, partner: PartnerSpec | None = None) -> Train
                 if mix:  # the learner itself in the partner seat (no training data from that seat)
                     mirror = learner_view(obs, 1 - seat)
                     other = jnp.where(self_partner, apply_fn(ts.params, mirror)[0].sample(seed=k_self), other)
-                joint = jnp.where(seat[:, None] == 0, jnp.stack([action, other], -1), jnp.stack([other, action], -1))
+                joint = joint_action(seat, action, other)
             # the reached state's observation is computed once: the next observation where the game goes on, the
             # bootstrap's where it ended (the start state's is a constant)
             nxt_obs, env_state, _, done, info, final_obs = jax.vmap(
                 env.step_with_final_observation, in_axes=(0, 0, 0, None))(
-                jax.random.split(k_env, n), env_state, joint.astype(jnp.int32), env_params)
+                jax.random.split(k_env, n), env_state, joint.astype(jnp.int32), env_params)  # self-play's: int32
             sparse = jnp.sum(info.sparse_by_player, axis=-1)  # the team's reward
             shaped_seats = info.shaped_by_player  # [N, 2]
             if config.team_shaping:
