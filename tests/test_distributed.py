@@ -20,9 +20,9 @@ import pytest
 
 from jaxcook.io.checkpoints import load_checkpoint, read_metadata
 from jaxcook.rl import distributed
-from jaxcook.rl.cli import markdown_table
 from jaxcook.rl.distributed import DistributedError, cluster_from_flags, slurm_first_host, slurm_port
 from jaxcook.rl.ppo import ppo_config
+from jaxcook.rl.reports import markdown_table
 from jaxcook.rl.runs import duration, progress_line
 
 ROOT = Path(__file__).resolve().parents[1]

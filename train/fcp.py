@@ -22,8 +22,9 @@ from pathlib import Path
 
 from jaxcook.io.cli import positive_int, run_script
 from jaxcook.rl import distributed
-from jaxcook.rl.cli import add_ppo_args, add_run_args, config_from_args, print_summary, steps_pair
+from jaxcook.rl.cli import add_ppo_args, add_run_args, config_from_args, steps_pair
 from jaxcook.rl.fcp import evaluate_with_population, fcp_report, fcp_stage2_config, run_fcp
+from jaxcook.rl.reports import print_summary
 
 
 def main(argv=None):

@@ -13,8 +13,9 @@ import argparse
 
 from jaxcook.human.bc import bc_model_dir
 from jaxcook.io.cli import nonnegative_int, positive_int, run_script
-from jaxcook.rl.cli import add_ppo_args, config_from_args, print_summary
+from jaxcook.rl.cli import add_ppo_args, config_from_args
 from jaxcook.rl.ppo_bc import run_ppo_bc
+from jaxcook.rl.reports import print_summary
 
 
 def main(argv=None):

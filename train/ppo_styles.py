@@ -17,9 +17,10 @@ import json
 from pathlib import Path
 
 from jaxcook.io.cli import nonnegative_int, positive_int, run_script
-from jaxcook.rl.cli import add_ppo_args, config_from_args, print_summary
+from jaxcook.rl.cli import add_ppo_args, config_from_args
 from jaxcook.rl.ppo import PPOConfig
 from jaxcook.rl.ppo_bc import pool_num_envs, run_ppo_bc
+from jaxcook.rl.reports import print_summary
 from jaxcook.rl.runs import RunError
 from jaxcook.styles.bc import pool_paths
 

@@ -15,7 +15,8 @@ import argparse
 
 from jaxcook.io.cli import nonnegative_int, positive_int, run_script
 from jaxcook.rl import distributed
-from jaxcook.rl.cli import add_ppo_args, add_run_args, config_from_args, print_summary
+from jaxcook.rl.cli import add_ppo_args, add_run_args, config_from_args
+from jaxcook.rl.reports import print_summary
 from jaxcook.rl.runs import train_population
 
 

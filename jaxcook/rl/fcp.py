@@ -17,9 +17,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxcook.agents.play import cross_play
-from jaxcook.rl.cli import checkpoint_labels, evaluation_table, markdown_table, where_curve
 from jaxcook.rl.distributed import is_lead
 from jaxcook.rl.ppo import PartnerSpec, PPOConfig
+from jaxcook.rl.reports import checkpoint_labels, evaluation_table, markdown_table, where_curve
 from jaxcook.rl.runs import RunResult, duration, train_population
 
 
