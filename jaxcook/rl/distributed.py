@@ -358,3 +358,46 @@ def global_array(x, sharding: NamedSharding) -> jax.Array:
         return jax.device_put(x, sharding)
     x = np.asarray(x)
     return jax.make_array_from_callback(x.shape, sharding, lambda index: x[index])
+
+
+# ------------------------------------------------------------------------------------------ coordinators
+
+class LocalCoordinator:
+    """One process: nothing to agree on or broadcast; the lead is this process."""
+
+    processes, lead = 1, True
+
+    def agree(self, value: Any, what: str) -> None:
+        pass
+
+    def on_lead(self, fn: Callable[[], Any], error: type[Exception] = DistributedError) -> Any:
+        return fn()
+
+    def broadcast(self, tree, template=None):
+        return jax.tree.map(np.asarray, tree)
+
+    def to_host(self, tree):
+        return to_host(tree)
+
+
+class JaxCoordinator(LocalCoordinator):
+    """The processes of a ``jax.distributed`` run: :func:`agree`, :func:`on_lead`, :func:`broadcast_tree` and
+    :func:`to_host` over all of them."""
+
+    def __init__(self):
+        self.processes, self.lead = process_count(), is_lead()
+
+    def agree(self, value: Any, what: str) -> None:
+        agree(value, what)
+
+    def on_lead(self, fn: Callable[[], Any], error: type[Exception] = DistributedError) -> Any:
+        return on_lead(fn, error)
+
+    def broadcast(self, tree, template=None):
+        return broadcast_tree(tree, template)
+
+
+def coordinator() -> LocalCoordinator:
+    """The coordinator of this process: :class:`LocalCoordinator` alone, :class:`JaxCoordinator` in a
+    ``jax.distributed`` run."""
+    return LocalCoordinator() if process_count() == 1 else JaxCoordinator()

@@ -24,6 +24,7 @@ from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 import optax
 from flax import struct
 
@@ -329,6 +330,16 @@ def make_optimizer(config: PPOConfig) -> optax.GradientTransformation:
     return optax.chain(optax.clip_by_global_norm(config.max_grad_norm), optax.adam(lr, eps=1e-5))
 
 
+def checkpoint_slots(start, num_updates: int, checkpoint_updates):
+    """Where a chunk of ``num_updates`` updates from update ``start`` keeps its checkpoints: ``(index, inside)``, for
+    every checkpoint slot the update within the chunk that holds it (clipped into the chunk) and whether it falls in
+    the chunk at all. Arrays in, arrays out (jnp in a program, numpy on the host): the one selection of both chunk
+    drivers (:mod:`jaxcook.rl.chunks`)."""
+    xp = np if isinstance(checkpoint_updates, np.ndarray) and not isinstance(start, jax.Array) else jnp
+    idx = checkpoint_updates - start
+    return xp.clip(idx, 0, num_updates - 1), (idx >= 0) & (idx < num_updates)
+
+
 class Trainer(NamedTuple):
     """The pure functions of one PPO config (see :func:`make_train`); ``collect`` and ``learn`` are the two halves
     of an update (``learn(*collect(state, partner_params))`` is one update), for drivers that compile them apart."""
@@ -580,9 +591,8 @@ def make_trainer(config: PPOConfig, partner: PartnerSpec | None = None) -> Train
         ts, (metrics, params_seq) = jax.lax.scan(lambda t, _: update_step(t, partner_params), ts, None,
                                                  length=num_updates)
         # keep only the params at checkpoint updates that fall in this chunk
-        idx = ckpt_updates - start
-        inside = (idx >= 0) & (idx < num_updates)
-        ckpts = jax.tree.map(lambda p: p[jnp.clip(idx, 0, num_updates - 1)], params_seq)
+        index, inside = checkpoint_slots(start, num_updates, ckpt_updates)
+        ckpts = jax.tree.map(lambda p: p[index], params_seq)
         return ts, metrics, {"params": ckpts, "mask": inside, "update": ckpt_updates}
 
     return Trainer(init, train_chunk, network, collect, learn)

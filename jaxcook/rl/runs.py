@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import threading
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -24,7 +23,10 @@ from jaxcook.agents.rundir import RunDir
 from jaxcook.env import EnvSpec
 from jaxcook.env.types import EVENT_TYPES
 from jaxcook.io.checkpoints import CheckpointError, load_checkpoint, read_metadata, save_checkpoint
-from jaxcook.rl.distributed import agree, broadcast_tree, is_lead, on_lead, process_count, to_host
+from jaxcook.rl.chunks import SplitChunk, chunk_driver, seed_chunk
+from jaxcook.rl.compile_ahead import compile_ahead, compile_run_ahead
+from jaxcook.rl.distributed import LocalCoordinator, to_host
+from jaxcook.rl.distributed import coordinator as default_coordinator
 from jaxcook.rl.ppo import PartnerSpec, PPOConfig, make_trainer, program_options
 from jaxcook.rl.sharding import replicate, replicated_sharding, shard_train_state
 
@@ -189,134 +191,6 @@ def even_chunk(num_updates: int, chunk_updates: int) -> int:
     return chunk_updates
 
 
-class _Lanes:
-    """The background compile threads of :func:`compile_ahead`."""
-
-    def __init__(self, threads: list[threading.Thread]):
-        self.threads = threads
-
-    def join(self) -> None:
-        for t in self.threads:
-            t.join()
-
-
-def compile_ahead(*lanes: Sequence[tuple]) -> _Lanes:
-    """Compile ``(jitted, *args)`` programs in background threads, one thread per lane, each lane's programs one
-    after another (``args``: arrays or ``jax.ShapeDtypeStruct``s with the shardings the real call will pass;
-    static args as values; a job may also be a callable that compiles what it finds itself). XLA compiles
-    without holding the GIL, so the lanes and the caller's own compiles and runs go on together, and the jitted
-    function's cache serves the later call with the same signature. A job that fails is left to fail, with its
-    error, in that call. Join before the process may end."""
-
-    def run(jobs):
-        for job in jobs:
-            try:
-                if callable(job):  # a job that finds its own arguments
-                    job()
-                else:
-                    fn, *args = job
-                    fn.lower(*args).compile()
-            except Exception:  # noqa: BLE001 - the real call reports it
-                pass
-
-    threads = [threading.Thread(target=run, args=(list(jobs),), name=f"jaxcook-compile-ahead-{i}", daemon=True)
-               for i, jobs in enumerate(lanes) if jobs]
-    for t in threads:
-        t.start()
-    return _Lanes(threads)
-
-
-class SplitChunk:
-    """A chunk of updates as two programs, the rollout (``Trainer.collect``) and the PPO epochs (``Trainer.learn``),
-    each vmapped over seeds and jitted, called in turn update by update: the same updates as the fused chunk
-    program (``train_chunk`` under one ``jax.lax.scan``), with its return values (metrics ``[seeds, k]``, the
-    chunk's checkpoints), as two smaller programs that compile in parallel (:meth:`compile_jobs`: two lanes of
-    :func:`compile_ahead`). On two CPU cores that reaches the first update 1-2 s sooner than compiling the fused
-    program; the updates themselves cost the same (docs/trainer.md). Every output is committed with ``placed``
-    (the one device's replicated sharding), as the state went in, so each program compiles once."""
-
-    def __init__(self, trainer, config: PPOConfig, placed):
-        fix = lambda tree: jax.lax.with_sharding_constraint(tree, placed)
-        opts = program_options("chunk")
-
-        def collect(ts, partner_params):
-            return fix(jax.vmap(trainer.collect, in_axes=(0, None))(ts, partner_params))
-
-        def learn(ts, batch):
-            return fix(jax.vmap(trainer.learn)(ts, batch))
-
-        self.collect = jax.jit(collect, compiler_options=opts)
-        self.learn = jax.jit(learn, compiler_options=opts)
-        self.checkpoint_updates = config.checkpoint_updates
-        self.placed = placed
-
-    def compile_jobs(self, state_shapes, partner_params=None) -> tuple[list, list]:
-        """Two lanes for :func:`compile_ahead`: the rollout at the shapes of the (seed-stacked) state and of the
-        partners' params, placed as the run places them, and the epochs at the shapes the rollout returns (read
-        from the rollout's trace, which the jit cache shares, once the first lane has traced it: the caller's
-        thread traces neither)."""
-        placed = lambda x: jax.ShapeDtypeStruct(np.shape(x), x.dtype, sharding=self.placed)
-        state_shapes = jax.tree.map(placed, state_shapes)
-        partner_shapes = None if partner_params is None else jax.tree.map(placed, partner_params)
-        traced = threading.Event()
-
-        def rollout():
-            try:
-                lowered = self.collect.trace(state_shapes, partner_shapes).lower()
-            finally:
-                traced.set()
-            lowered.compile()
-
-        def epochs():
-            traced.wait()
-            out = jax.tree.map(placed, jax.eval_shape(self.collect, state_shapes, partner_shapes))
-            self.learn.lower(*out).compile()
-
-        return [rollout], [epochs]
-
-    def __call__(self, ts, num_updates: int, partner_params=None):
-        start = int(np.asarray(ts.update).reshape(-1)[0])
-        wanted = {u: c for c, u in enumerate(self.checkpoint_updates) if start <= u < start + num_updates}
-        metrics, kept = [], {}
-        for i in range(num_updates):
-            ts, (m, params) = self.learn(*self.collect(ts, partner_params))
-            metrics.append(m)
-            if start + i in wanted:
-                kept[wanted[start + i]] = params
-        metrics = jax.tree.map(lambda *x: np.stack(x, axis=1), *jax.device_get(metrics))
-        seeds = int(np.shape(ts.update)[0])
-        c = len(self.checkpoint_updates)
-        filler = kept[min(kept)] if kept else params  # where a checkpoint falls outside the chunk (masked out)
-        ckpts = {"params": jax.tree.map(lambda *x: np.stack(x, axis=1),
-                                        *jax.device_get([kept.get(j, filler) for j in range(c)])),
-                 "mask": np.broadcast_to(np.isin(np.arange(c), list(kept)), (seeds, c)),
-                 "update": np.broadcast_to(np.asarray(self.checkpoint_updates, np.int32), (seeds, c))}
-        return ts, metrics, ckpts
-
-
-def compile_run_ahead(chunk_v, state_shapes, partner_params=None, after: Sequence[tuple] = ()) -> _Lanes:
-    """What :func:`train_population` compiles while init compiles and runs: a :class:`SplitChunk`'s two programs
-    in two lanes, at the shapes of the (seed-stacked) state and placed as the run places it, and ``after`` (e.g.
-    the checkpoint evaluation, first needed a quarter into the run) behind the rollout, the longest compile, so
-    that it does not hold up the first update; a fused chunk (several devices) compiles at its first call, its
-    chunk size and placement known only then."""
-    split = isinstance(chunk_v, SplitChunk)
-    rollout, epochs = chunk_v.compile_jobs(state_shapes, partner_params) if split else ([], [])
-    return compile_ahead([*rollout, *after], epochs)
-
-
-def _seed_chunk(chunk, placed):
-    """The chunk vmapped over seeds, jitted (the update count static); the state comes out with the shardings
-    ``placed`` (a sharding or a tree of them) as it went in, so every chunk of a run uses one compiled program,
-    or as XLA leaves it (None)."""
-
-    def chunk_all(ts, k, partner_params):
-        ts, m, ck = jax.vmap(chunk, in_axes=(0, None, None))(ts, k, partner_params)
-        return (ts if placed is None else jax.lax.with_sharding_constraint(ts, placed)), m, ck
-
-    return jax.jit(chunk_all, static_argnums=1, compiler_options=program_options("chunk"))
-
-
 def _build_programs(config: PPOConfig, partner: PartnerSpec | None, eval_games: int, one_device: bool):
     """The run's jitted programs: (vmapped init, chunk, network, vmapped chunk, self-play evaluation).
     ``one_device``: the vmapped chunk is a :class:`SplitChunk` whose outputs come out committed to the one
@@ -324,12 +198,16 @@ def _build_programs(config: PPOConfig, partner: PartnerSpec | None, eval_games: 
     compile again); otherwise the fused chunk program (runs over several devices place their own)."""
     trainer = make_trainer(config, partner)
     init, chunk, network = trainer.init, trainer.train_chunk, trainer.network
-    chunk_v = SplitChunk(trainer, config, replicated_sharding()) if one_device else _seed_chunk(chunk, None)
+    chunk_v = chunk_driver(trainer, config, one_device, replicated_sharding() if one_device else None)
     env, env_params = config.env_spec.env(), config.env_spec.params()
     eval_fn = jax.jit(jax.vmap(lambda p, k: play_games(env, env_params, network, p, network, p, k, eval_games, 0,
                                                        horizon=config.horizon)))
     return jax.jit(jax.vmap(init), compiler_options=program_options("init")), chunk, network, chunk_v, eval_fn
 
+
+_seed_chunk = seed_chunk  # the fused chunk program, by its earlier name
+__all__ = ["RunError", "RunResult", "SplitChunk", "compile_ahead", "compile_run_ahead", "even_chunk", "load_population",
+           "seed_keys", "train_curve", "train_population"]
 
 _cached_programs = functools.lru_cache(maxsize=8)(_build_programs)
 
@@ -395,8 +273,10 @@ def train_population(
     max_updates: int | None = None,
     init_params=None,
     init_info: dict | None = None,
+    coordinator: LocalCoordinator | None = None,
 ) -> RunResult:
-    """Train one PPO learner per seed (vmapped together), resuming from ``run_dir`` if it holds this run.
+    """Train one PPO learner per seed (vmapped together), resuming from ``run_dir`` if it holds this run: a
+    :class:`Run`'s phases in order (open or resume, train the budget chunk by chunk, the kept checkpoints).
 
     ``partner_info`` (JSON-able) names the partners (e.g. BC model files and digests): it is part of the run's
     identity (a resume with other partners is refused) and is copied into every checkpoint's metadata.
@@ -406,162 +286,230 @@ def train_population(
     afresh); ``init_info`` (JSON-able, e.g. the checkpoint it came from) is part of the run's identity, as
     ``partner_info`` is.
 
-    In a ``jax.distributed`` run every process calls this with the same arguments (checked): the state is
-    sharded across the devices of all processes, and process 0 alone reads and writes ``run_dir`` and logs
+    ``coordinator``: how the processes agree (default: :func:`~jaxcook.rl.distributed.coordinator`, nothing on one
+    process). In a ``jax.distributed`` run every process calls this with the same arguments (checked): the state
+    is sharded across the devices of all processes, and process 0 alone reads and writes ``run_dir`` and logs
     (see :mod:`jaxcook.rl.distributed`)."""
-    run_dir = Path(run_dir)
-    seeds = [int(s) for s in seeds]
-    if not seeds or len(set(seeds)) != len(seeds):
-        raise RunError(f"seeds must be one or more distinct integers, got {seeds}")
-    if max_updates is not None and max_updates < 1:
-        raise RunError(f"max_updates is >= 1 (or None: to the end), got {max_updates}")
-    meta = {"config": config_dict(config), "seeds": seeds, "kind": kind, "env": config.env_spec.to_dict()}
-    if partner_info is not None:
-        meta["partner"] = partner_info
-    if init_info is not None:
-        meta["init"] = init_info
-    processes, lead = process_count(), is_lead()
-    log = log if lead else _quiet
-    agree({"run": meta, "chunk_updates": chunk_updates, "eval_games": eval_games, "shard": shard,
-           "allow_finished": allow_finished, "max_updates": max_updates, "partner": partner is not None,
-           "jax": jax.__version__}, f"the run ({run_dir.name})")
-    opened = on_lead(lambda: _open_run(run_dir, meta, config, seeds, allow_finished, processes), RunError)
-    finished = opened["finished"]
+    run = Run(config, seeds, run_dir, partner=partner, partner_params=partner_params, chunk_updates=chunk_updates,
+              eval_games=eval_games, allow_finished=allow_finished, log=log, title=title, kind=kind, shard=shard,
+              partner_info=partner_info, max_updates=max_updates, init_params=init_params, init_info=init_info,
+              coordinator=coordinator)
+    run.open()
+    run.start()
+    run.train()
+    return run.result()
 
-    one_device = shard and not finished and jax.device_count() == 1  # shard_train_state's "none"
-    init_v, chunk, network, chunk_plain, eval_fn = _programs(config, partner, eval_games, one_device)
-    init_keys = seed_keys(seeds)
-    per_chunk = even_chunk(config.num_updates, chunk_updates)
-    eval_keys = seed_keys([1000 + s for s in seeds]) if partner is None else None
-    ahead = None
-    if not finished and processes == 1:  # the update's programs and the evaluation compile while init compiles and runs
-        shapes = jax.eval_shape(init_v, init_keys)
-        evaluation = [(eval_fn, shapes.params, eval_keys)] if partner is None else []
-        ahead = compile_run_ahead(chunk_plain, shapes, partner_params, evaluation)
-    ts = init_v(init_keys)
-    if init_params is not None:  # a fine-tune: the learners start from these params (Adam's fresh state is zeros)
-        ts = _warm_start(ts, init_params, len(seeds))
-    rd = RunDir(run_dir)
-    state_file, metrics_file = rd.state_file, rd.metrics_file
-    loaded: dict = {}
 
-    def load():  # the lead: the saved state (to resume) and the metrics so far
-        if opened["resume"]:
-            loaded["ts"], _ = load_checkpoint(state_file, template=jax.device_get(ts))
-        done = int(np.asarray(loaded["ts"].update)[0]) if opened["resume"] else config.num_updates
-        loaded["metrics"] = {}
-        if metrics_file.exists():  # written before the state: may be one chunk ahead after an interrupt
-            loaded["metrics"] = {k: np.asarray(v)[:, :done] for k, v in load_checkpoint(metrics_file)[0].items()}
-        return done
+class Run:
+    """A training run in phases: :meth:`open` (check the arguments, agree across processes, open or refuse the run
+    directory), :meth:`start` (the programs, compiled ahead; init, warm start or resume; placement), :meth:`train`
+    (the budget, chunk by chunk: each chunk's checkpoints, metrics, state and curve saved by the lead), and
+    :meth:`result` (every kept checkpoint, this session's and earlier ones'). The processes agree through one
+    injected coordinator; the run directory's files are :class:`~jaxcook.agents.rundir.RunDir`'s."""
 
-    metrics: dict = {}
-    if finished:  # only its kept checkpoints are needed (the optimiser state's layout may be older)
-        done = on_lead(load, RunError)
-        metrics = broadcast_tree(loaded.get("metrics"))
-        log(f"{run_dir} is finished: using its kept checkpoints")
-    elif opened["resume"]:
-        done = on_lead(load, RunError)
-        ts = broadcast_tree(loaded.get("ts"), template=jax.device_get(ts))
-        metrics = broadcast_tree(loaded.get("metrics"))
-        log(f"resuming {run_dir} at update {done}/{config.num_updates}")
-    else:
-        done = 0
-    if shard and not finished:
-        ts, how = shard_train_state(ts, len(seeds), config.num_envs)
-        partner_params = replicate(partner_params)
-        if how != "none":
-            over = f" ({processes} processes)" if processes > 1 else ""
-            log(f"sharding over {jax.device_count()} devices{over} by {how}")
-    placed = jax.tree.map(lambda x: x.sharding, ts) if shard and not finished else None
-    chunk_v = chunk_plain if placed is None or one_device else _seed_chunk(chunk, placed)
+    def __init__(self, config: PPOConfig, seeds: Sequence[int], run_dir: str | Path, *, partner=None,
+                 partner_params=None, chunk_updates: int = 25, eval_games: int = 32, allow_finished: bool = False,
+                 log: Callable[[str], None] = print, title: str = "self-play PPO", kind: str = "selfplay",
+                 shard: bool = True, partner_info: dict | None = None, max_updates: int | None = None,
+                 init_params=None, init_info: dict | None = None, coordinator: LocalCoordinator | None = None):
+        self.config, self.seeds, self.run_dir, self.rd = config, [int(s) for s in seeds], Path(run_dir), RunDir(run_dir)
+        self.partner, self.partner_params, self.chunk_updates, self.eval_games = (partner, partner_params,
+                                                                                  chunk_updates, eval_games)
+        self.allow_finished, self.title, self.kind, self.shard = allow_finished, title, kind, shard
+        self.partner_info, self.max_updates, self.init_params, self.init_info = (partner_info, max_updates,
+                                                                                 init_params, init_info)
+        self.coord = coordinator or default_coordinator()
+        self.log = log if self.coord.lead else _quiet
+        self.metrics: dict = {}
+        self.ckpt_paths: dict = {}
+        self.ahead = None
 
-    def save_chunk(ck, host_ts, done, wall):  # the lead: kept checkpoints, metrics, state, curve
+    # -- phase 1: open or resume ------------------------------------------------------------------------------
+    def open(self) -> None:
+        """Check the arguments, agree on them across processes, and let the lead open the run directory (refusing
+        another run, a finished one unless allowed, a resume over another process count)."""
+        seeds, config = self.seeds, self.config
+        if not seeds or len(set(seeds)) != len(seeds):
+            raise RunError(f"seeds must be one or more distinct integers, got {seeds}")
+        if self.max_updates is not None and self.max_updates < 1:
+            raise RunError(f"max_updates is >= 1 (or None: to the end), got {self.max_updates}")
+        meta = {"config": config_dict(config), "seeds": seeds, "kind": self.kind, "env": config.env_spec.to_dict()}
+        if self.partner_info is not None:
+            meta["partner"] = self.partner_info
+        if self.init_info is not None:
+            meta["init"] = self.init_info
+        self.meta = meta
+        self.coord.agree({"run": meta, "chunk_updates": self.chunk_updates, "eval_games": self.eval_games,
+                          "shard": self.shard, "allow_finished": self.allow_finished, "max_updates": self.max_updates,
+                          "partner": self.partner is not None, "jax": jax.__version__},
+                         f"the run ({self.run_dir.name})")
+        processes = self.coord.processes
+        self.opened = self.coord.on_lead(
+            lambda: _open_run(self.run_dir, meta, config, seeds, self.allow_finished, processes), RunError)
+        self.finished = self.opened["finished"]
+
+    # -- phase 2: programs, init, resume, placement ---------------------------------------------------------
+    def start(self) -> None:
+        """Build (or reuse) the programs, compile the update ahead while init runs, start the learners (a warm start's
+        params, or the saved state of a resume), and place the state on the devices."""
+        config, seeds, finished = self.config, self.seeds, self.finished
+        self.one_device = self.shard and not finished and jax.device_count() == 1  # shard_train_state's "none"
+        init_v, chunk, self.network, chunk_plain, self.eval_fn = _programs(config, self.partner, self.eval_games,
+                                                                           self.one_device)
+        init_keys = seed_keys(seeds)
+        self.eval_keys = seed_keys([1000 + s for s in seeds]) if self.partner is None else None
+        if not finished and self.coord.processes == 1:  # the update and evaluation compile while init compiles, runs
+            shapes = jax.eval_shape(init_v, init_keys)
+            evaluation = [(self.eval_fn, shapes.params, self.eval_keys)] if self.partner is None else []
+            self.ahead = compile_run_ahead(chunk_plain, shapes, self.partner_params, evaluation)
+        ts = init_v(init_keys)
+        if self.init_params is not None:  # a fine-tune: the learners start from these params (Adam's state: zeros)
+            ts = _warm_start(ts, self.init_params, len(seeds))
+        ts, self.done = self._resume(ts)
+        if self.shard and not finished:
+            ts, how = shard_train_state(ts, len(seeds), config.num_envs)
+            self.partner_params = replicate(self.partner_params)
+            if how != "none":
+                over = f" ({self.coord.processes} processes)" if self.coord.processes > 1 else ""
+                self.log(f"sharding over {jax.device_count()} devices{over} by {how}")
+        placed = jax.tree.map(lambda x: x.sharding, ts) if self.shard and not finished else None
+        self.chunk = chunk_plain if placed is None or self.one_device else seed_chunk(chunk, placed)
+        self.ts = ts
+
+    def _resume(self, ts) -> tuple:
+        """``(state, updates done)``: a finished run's metrics, a resumed run's saved state and metrics (the lead
+        reads them, every process gets them), or the fresh state at update 0."""
+        if not (self.finished or self.opened["resume"]):
+            return ts, 0
+        loaded: dict = {}
+        template = jax.device_get(ts)
+
+        def load():  # the lead: the saved state (to resume) and the metrics so far
+            if self.opened["resume"]:
+                loaded["ts"], _ = load_checkpoint(self.rd.state_file, template=template)
+            done = int(np.asarray(loaded["ts"].update)[0]) if self.opened["resume"] else self.config.num_updates
+            loaded["metrics"] = {}
+            if self.rd.metrics_file.exists():  # written before the state: may be one chunk ahead after an interrupt
+                loaded["metrics"] = {k: np.asarray(v)[:, :done]
+                                     for k, v in load_checkpoint(self.rd.metrics_file)[0].items()}
+            return done
+
+        done = self.coord.on_lead(load, RunError)
+        self.metrics = self.coord.broadcast(loaded.get("metrics"))
+        if self.finished:  # only its kept checkpoints are needed (the optimiser state's layout may be older)
+            self.log(f"{self.run_dir} is finished: using its kept checkpoints")
+            return ts, done
+        self.log(f"resuming {self.run_dir} at update {done}/{self.config.num_updates}")
+        return self.coord.broadcast(loaded.get("ts"), template=template), done
+
+    # -- phase 3: the budget, chunk by chunk ----------------------------------------------------------------
+    def train(self) -> int:
+        """Train up to the budget (``max_updates`` of this call, or to the end), chunk by chunk, saving after each;
+        returns the updates trained in this call."""
+        config = self.config
+        per_chunk = even_chunk(config.num_updates, self.chunk_updates)
+        t0, done0, warm = time.time(), self.done, None  # warm: (time, updates) after this session's first chunk
+        budget = config.num_updates if self.max_updates is None else min(config.num_updates,
+                                                                         self.done + self.max_updates)
+        while self.done < budget:
+            k = min(per_chunk, budget - self.done)
+            self.ts, m, ck = self.chunk(self.ts, k, self.partner_params)
+            m, ck, host_ts = self.coord.to_host((m, ck, self.ts))
+            self.metrics = {name: np.concatenate([self.metrics[name], v], axis=1) if name in self.metrics else v
+                            for name, v in m.items()}
+            self.done += k
+            wall = self.opened["wall_seconds"] + time.time() - t0
+            save = lambda ck=ck, h=host_ts, w=wall: self._save_chunk(ck, h, w)
+            for seed, j, path in self.coord.on_lead(save, RunError):
+                self.ckpt_paths[(seed, j)] = Path(path)
+            now = time.time()
+            rate = (self.done - done0) * config.steps_per_update * len(self.seeds) / max(now - t0, 1e-9)
+            per_update = (now - warm[0]) / (self.done - warm[1]) if warm else (now - t0) / (self.done - done0)
+            warm = warm or (now, self.done)
+            self.log(progress_line(self.kind, self.done, config, self.metrics, self.partner is not None, rate,
+                                   now - t0, per_update * (config.num_updates - self.done)))
+        self.wall = self.opened["wall_seconds"] + (time.time() - t0 if self.done > done0 else 0.0)
+        if self.ahead is not None:
+            self.ahead.join()
+        self.session_updates = self.done - done0
+        return self.session_updates
+
+    def _save_chunk(self, ck, host_ts, wall: float) -> list:
+        """The lead, after a chunk: its kept checkpoints (evaluated), then the metrics, the state and the curve."""
+        config, seeds, rd, meta = self.config, self.seeds, self.rd, self.meta
         written = []
         for j in np.nonzero(np.asarray(ck["mask"][0]))[0]:
             params_j = jax.tree.map(lambda x, j=j: x[:, j], ck["params"])
             update = int(ck["update"][0, j])
-            if partner is None:
-                returns = np.asarray(eval_fn(params_j, eval_keys))
+            if self.partner is None:
+                returns = np.asarray(self.eval_fn(params_j, self.eval_keys))
             else:
-                returns = np.asarray(metrics["episode_return"][:, update])[:, None]
+                returns = np.asarray(self.metrics["episode_return"][:, update])[:, None]
             for i, seed in enumerate(seeds):
                 path = rd.checkpoint(seed, int(j))
                 save_checkpoint(path, jax.tree.map(lambda x, i=i: x[i], params_j), {
-                    "kind": kind, "layout": config.layout, "rules": config.rules, "obs": config.obs,
+                    "kind": self.kind, "layout": config.layout, "rules": config.rules, "obs": config.obs,
                     "network": config.network, "hidden": list(config.hidden), "config": meta["config"],
                     "env": meta["env"],
                     "seed": seed, "checkpoint": int(j), "update": update + 1,
                     "env_steps": (update + 1) * config.steps_per_update,
                     "eval_return_mean": float(returns[i].mean()), "eval_games": int(returns.shape[1]),
-                    **({"partner": partner_info} if partner_info is not None else {}),
+                    **({"partner": self.partner_info} if self.partner_info is not None else {}),
                     **_biased_meta(host_ts, i),
                 })
                 written.append([seed, int(j), str(path)])
-        save_checkpoint(metrics_file, metrics, {"updates_done": done})
-        save_checkpoint(state_file, host_ts, {"config": meta["config"], "seeds": seeds, "updates_done": done,
-                                              "processes": processes, "devices": jax.device_count(),
-                                              "wall_seconds": wall})
-        _plot_curve(rd.curve_file, metrics, seeds, config, title)
+        save_checkpoint(rd.metrics_file, self.metrics, {"updates_done": self.done})
+        save_checkpoint(rd.state_file, host_ts, {"config": meta["config"], "seeds": seeds, "updates_done": self.done,
+                                                 "processes": self.coord.processes, "devices": jax.device_count(),
+                                                 "wall_seconds": wall})
+        _plot_curve(rd.curve_file, self.metrics, seeds, config, self.title)
         return written
 
-    ckpt_paths, t0 = {}, time.time()
-    done0, warm = done, None  # warm: (time, updates) after this session's first chunk (its compile)
-    budget = config.num_updates if max_updates is None else min(config.num_updates, done + max_updates)
-    while done < budget:
-        k = min(per_chunk, budget - done)
-        ts, m, ck = chunk_v(ts, k, partner_params)
-        m, ck, host_ts = to_host((m, ck, ts))
-        metrics = {name: np.concatenate([metrics[name], v], axis=1) if name in metrics else v for name, v in m.items()}
-        done += k
-        wall = opened["wall_seconds"] + time.time() - t0
-        for seed, j, path in on_lead(lambda ck=ck, h=host_ts, d=done, w=wall: save_chunk(ck, h, d, w),
-                                     RunError):
-            ckpt_paths[(seed, j)] = Path(path)
-        now = time.time()
-        rate = (done - done0) * config.steps_per_update * len(seeds) / max(now - t0, 1e-9)
-        per_update = (now - warm[0]) / (done - warm[1]) if warm else (now - t0) / (done - done0)
-        warm = warm or (now, done)
-        log(progress_line(kind, done, config, metrics, partner is not None, rate, now - t0,
-                          per_update * (config.num_updates - done)))
-    wall = opened["wall_seconds"] + (time.time() - t0 if done > done0 else 0.0)
-    if ahead is not None:
-        ahead.join()
+    # -- phase 4: the kept checkpoints ------------------------------------------------------------------------
+    def result(self) -> RunResult:
+        """Every kept checkpoint of the run (the lead reads them, every process gets them), and the trained params:
+        the state's, or for a finished run each seed's final checkpoint."""
+        seeds, lead = self.seeds, self.coord.lead
+        template = jax.tree.map(lambda x: np.zeros(x.shape[1:], x.dtype), self.ts.params)
+        loaded: dict = {}
 
-    template = jax.tree.map(lambda x: np.zeros(x.shape[1:], x.dtype), ts.params)
+        def load_kept():  # the lead: every kept checkpoint of the run, from this session and earlier ones
+            paths = {**self.rd.kept(seeds), **self.ckpt_paths}
+            loaded["kept"], evals, games = [], [], 0
+            for key in sorted(paths):
+                try:
+                    params, ck_meta = load_checkpoint(paths[key], template=template,
+                                                      expect={"layout": self.config.layout})
+                except CheckpointError as e:
+                    raise RunError(f"kept checkpoint unusable: {e}") from None
+                loaded["kept"].append(params)
+                evals.append(ck_meta.get("eval_return_mean"))
+                games = int(ck_meta.get("eval_games", 0))
+            return {"keys": [list(k) for k in sorted(paths)], "paths": [str(paths[k]) for k in sorted(paths)],
+                    "evals": evals, "games": games}
 
-    def load_kept():  # the lead: every kept checkpoint of the run, from this session and earlier ones
-        paths = {**rd.kept(seeds), **ckpt_paths}
-        loaded["kept"], evals, games = [], [], 0
-        for key in sorted(paths):
-            try:
-                params, ck_meta = load_checkpoint(paths[key], template=template, expect={"layout": config.layout})
-            except CheckpointError as e:
-                raise RunError(f"kept checkpoint unusable: {e}") from None
-            loaded["kept"].append(params)
-            evals.append(ck_meta.get("eval_return_mean"))
-            games = int(ck_meta.get("eval_games", 0))
-        return {"keys": [list(k) for k in sorted(paths)], "paths": [str(paths[k]) for k in sorted(paths)],
-                "evals": evals, "games": games}
+        kept = self.coord.on_lead(load_kept, RunError)
+        keys = [tuple(k) for k in kept["keys"]]
+        checkpoints = {}
+        if keys:
+            stacked = self.coord.broadcast(
+                jax.tree.map(lambda *x: np.stack(x), *loaded["kept"]) if lead else None,
+                template=jax.tree.map(lambda x: np.zeros((len(keys),) + x.shape, x.dtype), template))
+            checkpoints = {key: jax.tree.map(lambda x, i=i: x[i], stacked) for i, key in enumerate(keys)}
+        return RunResult(config=self.config, seeds=seeds, params=self._final_params(checkpoints),
+                         checkpoints=checkpoints, checkpoint_paths={k: Path(p) for k, p in zip(keys, kept["paths"])},
+                         metrics=self.metrics, network=self.network, evaluations=dict(zip(keys, kept["evals"])),
+                         eval_games=kept["games"], wall_seconds=self.wall, updates_done=self.done, kind=self.kind,
+                         run_dir=self.run_dir, partner=self.partner is not None, session_updates=self.session_updates)
 
-    kept = on_lead(load_kept, RunError)
-    keys = [tuple(k) for k in kept["keys"]]
-    checkpoints = {}
-    if keys:
-        stacked = broadcast_tree(jax.tree.map(lambda *x: np.stack(x), *loaded["kept"]) if lead else None,
-                                 template=jax.tree.map(lambda x: np.zeros((len(keys),) + x.shape, x.dtype), template))
-        checkpoints = {key: jax.tree.map(lambda x, i=i: x[i], stacked) for i, key in enumerate(keys)}
-    if finished:  # the final kept checkpoint of each seed stands for the trained params
+    def _final_params(self, checkpoints: dict):
+        if not self.finished:
+            return self.ts.params if self.coord.processes == 1 else self.coord.to_host(self.ts.params)
+        # the final kept checkpoint of each seed stands for the trained params
         last = max(j for (_, j) in checkpoints) if checkpoints else None
-        if last is None or any((seed, last) not in checkpoints for seed in seeds):
-            raise RunError(f"{run_dir} is finished but its final checkpoints are missing from population/")
-        params = jax.tree.map(lambda *x: jnp.stack(x), *[checkpoints[(seed, last)] for seed in seeds])
-    else:
-        params = ts.params if processes == 1 else to_host(ts.params)
-    return RunResult(config=config, seeds=seeds, params=params, checkpoints=checkpoints,
-                     checkpoint_paths={k: Path(p) for k, p in zip(keys, kept["paths"])}, metrics=metrics,
-                     network=network, evaluations=dict(zip(keys, kept["evals"])), eval_games=kept["games"],
-                     wall_seconds=wall, updates_done=done, kind=kind, run_dir=run_dir,
-                     partner=partner is not None, session_updates=done - done0)
+        if last is None or any((seed, last) not in checkpoints for seed in self.seeds):
+            raise RunError(f"{self.run_dir} is finished but its final checkpoints are missing from population/")
+        return jax.tree.map(lambda *x: jnp.stack(x), *[checkpoints[(seed, last)] for seed in self.seeds])
 
 
 def _biased_meta(host_ts, i: int) -> dict:
