@@ -27,9 +27,11 @@ def observe_all(observe: dict, state, env_params, params_axis: int | None = None
 
 
 def seat_view(obs: jax.Array, seat: jax.Array) -> jax.Array:
-    """``obs[b, seat[b]]``: the seat's own observation ``[B, ...]`` from both players' ``[B, 2, ...]``."""
+    """``obs[b, seat[b]]``: the seat's own observation ``[B, ...]`` from both players' ``[B, 2, ...]`` (a select of
+    the two, not a gather: cheaper in the server's tick, and exact)."""
     seat = jnp.broadcast_to(jnp.asarray(seat, jnp.int32), obs.shape[:1])
-    return jnp.take_along_axis(obs, seat.reshape((-1, 1) + (1,) * (obs.ndim - 2)), axis=1)[:, 0]
+    s = seat.reshape(seat.shape + (1,) * (obs.ndim - 2))
+    return jnp.where(s == 0, obs[:, 0], obs[:, 1])
 
 
 def seat_act(policy: Policy, params, obs: dict, state, seat: jax.Array, carry, key: jax.Array, env_params):

@@ -27,7 +27,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxcook.env import EnvSpec, Overcooked, transition
+from jaxcook.agents.seats import observe_all, observers, seat_view
+from jaxcook.env import EnvSpec, transition
 from jaxcook.env.dynamics import empty_state
 from jaxcook.env.layouts import LayoutError, build_layout, canonical_name, layout_spec, layout_text, stack_layouts
 from jaxcook.env.types import Action, EnvParams, State
@@ -120,12 +121,6 @@ def _rows_where(mask: jax.Array, new, old):
     return jax.tree.map(lambda n, o: jnp.where(mask.reshape(mask.shape + (1,) * (n.ndim - 1)), n, o), new, old)
 
 
-def _seat_obs(obs: jax.Array, seat: jax.Array) -> jax.Array:
-    """``obs[b, seat[b]]`` for observations of both seats ``[B, 2, ...]`` (a select, not a gather)."""
-    s = seat.reshape(seat.shape + (1,) * (obs.ndim - 2))
-    return jnp.where(s == 0, obs[:, 0], obs[:, 1])
-
-
 def _act_per_game(policy, pp, obs, state, seat, carry, key, params):
     """``policy.act`` once per game (vmapped), so a policy that reads ``env_params`` sees each game's own."""
     keys = jax.random.split(key, seat.shape[0])
@@ -148,16 +143,16 @@ def make_tick(policies: tuple, per_game: tuple[bool, ...]):
     their carries are reset); ``active`` bool [B] (paused or empty slots keep state and carry). Outputs:
     ``joint`` int32 [B, 2] the actions applied, ``sparse``/``shaped`` float32 [B, 2] per player.
     """
-    observers = {p.obs: Overcooked(obs=p.obs).observe for p in policies if p.obs is not None}
+    observe = observers(*policies)
 
     def tick(state, human, partner_id, ai_seat, params, partner_params, carries, fresh, active, counter, base_key):
         key = jax.random.fold_in(base_key, counter)
-        obs = {name: jax.vmap(fn)(state, params) for name, fn in observers.items()}
+        obs = observe_all(observe, state, params, params_axis=0)
         ai_action = jnp.full(partner_id.shape, Action.STAY, jnp.int32)
         new_carries = []
         for p, policy in enumerate(policies):
             carry = policy.reset(carries[p], fresh)
-            o = None if policy.obs is None else _seat_obs(obs[policy.obs], ai_seat)
+            o = None if policy.obs is None else seat_view(obs[policy.obs], ai_seat)
             kp = jax.random.fold_in(key, p)
             act = _act_per_game if per_game[p] else (lambda pol, *a: pol.act(*a))
             a, c2 = act(policy, partner_params[p], o, state, ai_seat, carry, kp, params)
