@@ -369,6 +369,11 @@ def make_trainer(config: PPOConfig, partner: PartnerSpec | None = None) -> Train
       params))``: the rollout and the PPO epochs of one update (``train_chunk`` scans the two).
 
     ``jax.vmap`` over keys/states gives independent seeds with identical compiled code.
+
+    Long on purpose (PureJaxRL's ``make_train`` shape): one closure over the config's static choices (self-play or
+    a partner, its schedule, the mix, HSP weights, shapes), whose inner functions (``rollout``, its ``step``,
+    ``partner_actions``, ``learn``, ``update_step``) are each short; split into module functions they would pass a
+    dozen static values around, and the compiled programs must stay the ones every saved run was trained with.
     """
     self_play = partner is None
     config = config.validate(self_play)

@@ -171,7 +171,8 @@ def _signed_rank_batch(diffs: np.ndarray, r: float, chains: int, samples: int, b
                        seed: int) -> list[SignedRankBF]:
     """The signed-rank sampler for each row of ``diffs`` (rows x n differences), vectorised over rows and
     chains. Each row draws from its own generator seeded with ``seed``, so a row's result does not depend on
-    the other rows."""
+    the other rows. One function of ~100 lines on purpose: the Gibbs sweep is van Doorn et al.'s algorithm step by
+    step (latent normals, then delta, then the log BF), and its draws must stay in this order for seeded results."""
     d = np.asarray(diffs, dtype=np.float64)
     rows, n = d.shape
     if n < 2:
