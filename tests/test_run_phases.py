@@ -1,0 +1,67 @@
+"""A run in phases behind an injected coordinator, and the one checkpoint selection of both chunk drivers."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxcook.rl.distributed import JaxCoordinator, LocalCoordinator, coordinator
+from jaxcook.rl.ppo import checkpoint_slots, ppo_config
+from jaxcook.rl.runs import Run, train_population
+
+CFG = dict(layout="cramped_room", num_envs=4, rollout_len=20, total_env_steps=4 * 20 * 4, num_minibatches=2,
+           update_epochs=1, hidden=(8, 8), checkpoint_fractions=(0.5, 1.0))
+
+
+class Recording(LocalCoordinator):
+    """One process, every collective call counted."""
+
+    def __init__(self):
+        self.agreed, self.lead_calls, self.broadcasts = [], 0, 0
+
+    def agree(self, value, what):
+        self.agreed.append((what, value["run"]["seeds"]))
+
+    def on_lead(self, fn, error=ValueError):
+        self.lead_calls += 1
+        return fn()
+
+    def broadcast(self, tree, template=None):
+        self.broadcasts += 1
+        return super().broadcast(tree, template)
+
+
+def test_one_process_needs_no_collectives():
+    assert type(coordinator()) is LocalCoordinator and not isinstance(coordinator(), JaxCoordinator)
+
+
+def test_a_run_agrees_reads_and_writes_through_its_coordinator(tmp_path):
+    cfg = ppo_config(**CFG)
+    c = Recording()
+    res = train_population(cfg, [3], tmp_path / "r", chunk_updates=2, eval_games=2, log=lambda s: None, coordinator=c)
+    # open, each of the two chunks' saves, the kept checkpoints: all on the lead, through the coordinator
+    assert c.agreed == [("the run (r)", [3])] and c.lead_calls == 4 and c.broadcasts == 1
+    assert res.finished and sorted(res.checkpoints) == [(3, 0), (3, 1)]
+
+    again = Recording()
+    run = Run(cfg, [3], tmp_path / "r", allow_finished=True, log=lambda s: None, coordinator=again)
+    run.open()
+    assert run.finished
+    run.start()  # a finished run: its metrics read back, nothing trained
+    assert run.train() == 0 and run.done == cfg.num_updates
+    out = run.result()
+    jax.tree.map(np.testing.assert_array_equal, out.params, jax.tree.map(np.asarray, res.params))
+    np.testing.assert_array_equal(out.metrics["episode_return"], res.metrics["episode_return"])
+
+
+def test_both_chunk_drivers_select_checkpoints_alike():
+    updates = np.asarray([1, 5, 9], np.int32)
+    for start, k in ((0, 4), (4, 4), (8, 4), (2, 10)):
+        host = checkpoint_slots(start, k, updates)
+        graph = jax.jit(lambda s, k=k: checkpoint_slots(s, k, jnp.asarray(updates)))(jnp.int32(start))
+        assert isinstance(host[0], np.ndarray)
+        for a, b in zip(host, graph):
+            np.testing.assert_array_equal(a, np.asarray(b))
+    index, inside = checkpoint_slots(4, 4, updates)
+    assert index.tolist() == [0, 1, 3] and inside.tolist() == [False, True, False]
