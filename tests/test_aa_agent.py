@@ -12,7 +12,7 @@ from jaxcook.agents.policy import ScriptedPolicy
 from jaxcook.archetypes.agent import AAAgent
 from jaxcook.archetypes.coop import closest_members, make_aa_agent
 from jaxcook.archetypes.playdata import study_features
-from jaxcook.env import Overcooked, make_params
+from jaxcook.env import EnvSpec, Overcooked
 
 ARCHETYPES = np.array([[20.0, 2.0, 0.0, 0.0], [0.0, 30.0, 0.0, 0.0], [1.0, 0.0, 10.0, 10.0]])
 
@@ -32,7 +32,7 @@ def _models(k=3):
 def _game(agent, params, steps=120, seed=0):
     """AA agent in seat 0, the scripted cook in seat 1, step by step; returns per-step records."""
     env = Overcooked(obs="featurized96", obs_dtype=jnp.float32)
-    env_params = make_params("cramped_room", cook_time=5)
+    env_params = EnvSpec("cramped_room", cook_time=5).params()
     partner = ScriptedPolicy(epsilon=0.0)
     _, state = env.reset(jax.random.PRNGKey(seed), env_params)
     carry = agent.init_carry(1)
@@ -110,7 +110,7 @@ def test_study_tables_measures_and_tests(tmp_path):
     from jaxcook.agents.policy import RandomPolicy
     from jaxcook.evaluation.aa_study import format_table, run_study, save_study
 
-    env_params = make_params("cramped_room", cook_time=3)
+    env_params = EnvSpec("cramped_room", cook_time=3).params()
     aa, aa_params = make_aa_agent(_OneActionNet(), "featurized96", _models(), ARCHETYPES, rule="hysteresis")
     agents = {"AA": (aa, jax.tree.map(lambda x: x[None], aa_params)),
               "scripted": (ScriptedPolicy(epsilon=0.05), jnp.zeros((2, 1))), "random": (RandomPolicy(), ())}
@@ -138,7 +138,7 @@ def test_study_plays_entries_of_one_policy_together_as_each_pair_alone():
     from jaxcook.agents.policy import RandomPolicy
     from jaxcook.evaluation.aa_study import pair_games, run_study
 
-    env_params = make_params("cramped_room", cook_time=3)
+    env_params = EnvSpec("cramped_room", cook_time=3).params()
     # the policies, horizon and shapes of test_study_tables_measures_and_tests where they can be (its compiled
     # programs serve); the scripted cooks' random moves use the key: a key given to the wrong pair shows
     cook, partner = ScriptedPolicy(epsilon=0.05), ScriptedPolicy(epsilon=0.1)
@@ -178,7 +178,7 @@ def test_over_pairs_gives_each_pair_and_seating_the_games_it_gets_alone():
     triple's final states equal a plain game with that member pair, seating and half of the pair's key."""
     from jaxcook.agents.play import over_pairs, play, play_both_seats
 
-    env_params = make_params("cramped_room", cook_time=3)
+    env_params = EnvSpec("cramped_room", cook_time=3).params()
     pol = _Biased()
     pa = jnp.asarray(np.random.default_rng(0).normal(0, 2, (2, 6)), jnp.float32)
     pb = jnp.asarray(np.random.default_rng(1).normal(0, 2, (3, 6)), jnp.float32)
@@ -261,7 +261,7 @@ def test_sharpening_raises_the_weights_for_mix_by_default_and_leaves_the_papers_
     from jaxcook.archetypes.agent import RULE_SHARPEN
 
     env = Overcooked(obs="featurized96")
-    env_params = make_params("cramped_room")
+    env_params = EnvSpec("cramped_room").params()
     _, state = env.reset(jax.random.PRNGKey(0), env_params)
     counts = np.zeros((2, 25), np.int32)
     counts[1, 9] = 6  # the partner (seat 1) potted 6 onions, placed 2 and served 1 by step 100

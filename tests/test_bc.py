@@ -11,7 +11,7 @@ import pytest
 from conftest import SHARED
 
 from jaxcook.agents.policy import BCPolicy, init_history, push_history, unstuck_probs
-from jaxcook.env import Overcooked, make_params
+from jaxcook.env import EnvSpec, Overcooked
 from jaxcook.env.types import Action
 from jaxcook.human.bc import BCDataset, bc_config, bc_dataset, load_bc, save_bc, train_bc
 from jaxcook.io.checkpoints import CheckpointError, save_checkpoint
@@ -59,7 +59,7 @@ class _FixedNet:
 def _walk(policy, steps=12):
     """Seat 0 of cramped_room under a policy that always prefers NORTH (argmax), partner staying."""
     env = Overcooked(obs="featurized62", obs_dtype=jnp.float32)
-    params = make_params("cramped_room")
+    params = EnvSpec("cramped_room").params()
     logits = jnp.asarray([5.0, 1.0, 2.0, 0.0, 0.0, 0.0])
     _, state = env.reset(jax.random.PRNGKey(0), params)
     carry = policy.init_carry(1)

@@ -6,7 +6,7 @@ import numpy as np
 
 from jaxcook.agents.policy import ScriptedPolicy
 from jaxcook.archetypes.playdata import STUDY_FEATURES, play_table, study_features
-from jaxcook.env import make_params
+from jaxcook.env import EnvSpec
 from jaxcook.env.types import EVENT_TYPES, Event
 from jaxcook.io.tables import load_table, save_table
 
@@ -25,7 +25,7 @@ def test_study_features_are_the_named_event_sums():
 
 def test_play_table_rows_and_event_consistency(tmp_path):
     # a "population" of two scripted cooks (params-free policy: stacked dummy params)
-    params = make_params("cramped_room", cook_time=5)
+    params = EnvSpec("cramped_room", cook_time=5).params()
     table = play_table(params, ScriptedPolicy(epsilon=0.05), jnp.zeros((2, 1)), ["cook_a", "cook_b"],
                        jax.random.PRNGKey(0), games=(3, 5), horizon=200)
     n = len(table["score"])

@@ -254,14 +254,13 @@ def test_training_return_is_each_envs_last_finished_game_when_rollouts_are_short
 
 def test_tiny_training_beats_random(tiny_run):
     from jaxcook.agents.play import play_games
-    from jaxcook.env import make_params
 
     cfg, _, result = tiny_run
     ret = result.metrics["episode_return"]
     shaped = result.metrics["shaped_per_game"]
     assert ret.shape == (2, cfg.num_updates)
     # the random policy: the untrained network (uniform logits) playing itself
-    env_params = make_params(cfg.layout, horizon=cfg.horizon, cook_time=cfg.cook_time)
+    env_params = cfg.env_spec.params()
     from jaxcook.env import Overcooked
 
     net = result.network
@@ -472,7 +471,7 @@ def test_pool_policy_slots_play_their_own_policy_on_their_own_observation():
     import dataclasses
 
     from jaxcook.agents.policy import PoolPolicy, pool_slots
-    from jaxcook.env import Overcooked, make_params
+    from jaxcook.env import EnvSpec, Overcooked
 
     @dataclasses.dataclass(frozen=True)
     class Fixed:  # plays its params (+ offset); no observation
@@ -501,7 +500,7 @@ def test_pool_policy_slots_play_their_own_policy_on_their_own_observation():
         def reset(self, carry, done):
             return jnp.where(done, 0, carry)
 
-    env_params = make_params("cramped_room")
+    env_params = EnvSpec("cramped_room").params()
     env = Overcooked(obs="featurized62")
     _, state = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(jax.random.PRNGKey(0), 2), env_params)
     seat = jnp.asarray([0, 1], jnp.int32)

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from jaxcook.agents.policy import RandomPolicy
-from jaxcook.env import Action, Obj, make_params, reset_state, transition
+from jaxcook.env import Action, EnvSpec, Obj, reset_state, transition
 from jaxcook.styles.features import (
     COUNTERS,
     RAW_FEATURES,
@@ -25,7 +25,7 @@ from jaxcook.styles.features import (
 
 N, S, E, W, STAY, INT = (int(a) for a in Action)
 # cramped_room:  y0 X X P X X  /  y1 O . . 2 O  /  y2 X 1 . . X  /  y3 X D X S X   (positions are (x, y))
-PARAMS = make_params("cramped_room")
+PARAMS = EnvSpec("cramped_room").params()
 
 
 @jax.jit
