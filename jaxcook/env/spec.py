@@ -46,9 +46,9 @@ class EnvSpec:
             raise EnvSpecError(f"an env spec's layout is a layout name or grid text, got {self.layout!r}")
         try:
             object.__setattr__(self, "layout", canonical_name(self.layout))
-        except LayoutError:
+        except LayoutError as e:
             if "\n" not in self.layout:  # not grid text either
-                raise EnvSpecError(f"unknown layout {self.layout!r}") from None
+                raise EnvSpecError(str(e)) from None
         if self.rules not in _RULE_SETS:
             raise EnvSpecError(f"unknown rule set {self.rules!r}; use one of {list(_RULE_SETS)}")
         for name, lo, hi in (("horizon", 1, None), ("cook_time", 1, MAX_COOK_TIME)):
