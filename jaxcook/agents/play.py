@@ -12,7 +12,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxcook.agents.policy import NetworkPolicy, Policy
+from jaxcook.agents.policy import NetworkPolicy, Policy, observe_step
 from jaxcook.agents.seats import joint_action, observe_all, observers, seat_act
 from jaxcook.env import EnvParams, Overcooked
 from jaxcook.env.types import State
@@ -51,6 +51,7 @@ def play_with_stats(params: EnvParams, policy_a: Policy, params_a, policy_b: Pol
         act_a, ca = seat_act(policy_a, params_a, obs, state, seats_a, ca, ka, params)
         act_b, cb = seat_act(policy_b, params_b, obs, state, seats_b, cb, kb, params)
         joint = joint_action(seat_a, act_a, act_b)
+        ca, cb = observe_step(policy_a, ca, joint, seats_a), observe_step(policy_b, cb, joint, seats_b)
         new, info = jax.vmap(env.step_env, in_axes=(0, 0, None))(state, joint, params)
         moved = jnp.any(jnp.take(new.pos, seat_a, axis=1) != jnp.take(state.pos, seat_a, axis=1), axis=-1)
         is_move = act_a < 4

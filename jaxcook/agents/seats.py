@@ -1,4 +1,5 @@
-"""One seat's move, written once: observe -> the seat's view -> the policy's act -> the joint action. The game loops
+"""One seat's move, written once: observe -> the seat's view -> the policy's act -> the joint action (then each
+policy's memory sees it: :func:`jaxcook.agents.policy.observe_step`). The game loops
 of evaluation (:mod:`jaxcook.agents.play`), training's partner seat (:mod:`jaxcook.rl.ppo`) and the play server's
 tick (:mod:`jaxcook.web.games`) all take their seats through these functions.
 
