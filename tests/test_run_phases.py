@@ -5,13 +5,14 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 import numpy as np
+from test_env_spec import ODD
 
 from jaxcook.rl.distributed import JaxCoordinator, LocalCoordinator, coordinator
 from jaxcook.rl.ppo import checkpoint_slots, ppo_config
 from jaxcook.rl.runs import Run, train_population
 
-CFG = dict(layout="cramped_room", num_envs=4, rollout_len=20, total_env_steps=4 * 20 * 4, num_minibatches=2,
-           update_epochs=1, hidden=(8, 8), checkpoint_fractions=(0.5, 1.0))
+# test_env_spec.py's run: the same programs, read back from the suite's compile cache whichever worker compiled them
+CFG = ODD
 
 
 class Recording(LocalCoordinator):
@@ -39,13 +40,14 @@ def test_one_process_needs_no_collectives():
 def test_a_run_agrees_reads_and_writes_through_its_coordinator(tmp_path):
     cfg = ppo_config(**CFG)
     c = Recording()
-    res = train_population(cfg, [3], tmp_path / "r", chunk_updates=2, eval_games=2, log=lambda s: None, coordinator=c)
+    res = train_population(cfg, [0, 1], tmp_path / "r", chunk_updates=2, eval_games=2, log=lambda s: None,
+                           coordinator=c)
     # open, each of the two chunks' saves, the kept checkpoints: all on the lead, through the coordinator
-    assert c.agreed == [("the run (r)", [3])] and c.lead_calls == 4 and c.broadcasts == 1
-    assert res.finished and sorted(res.checkpoints) == [(3, 0), (3, 1)]
+    assert c.agreed == [("the run (r)", [0, 1])] and c.lead_calls == 4 and c.broadcasts == 1
+    assert res.finished and sorted(res.checkpoints) == [(0, 0), (0, 1), (1, 0), (1, 1)]
 
     again = Recording()
-    run = Run(cfg, [3], tmp_path / "r", allow_finished=True, log=lambda s: None, coordinator=again)
+    run = Run(cfg, [0, 1], tmp_path / "r", allow_finished=True, log=lambda s: None, coordinator=again)
     run.open()
     assert run.finished
     run.start()  # a finished run: its metrics read back, nothing trained

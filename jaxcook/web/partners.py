@@ -90,7 +90,8 @@ def load_partner(spec: str, name: str | None = None, aa_rule: str = DEFAULT_RULE
         agent = source.load(aa_rule)
     except SourceError as e:
         what = spec if isinstance(spec, str) and spec else None
-        raise PartnerError(f"--partner {what}: {e}" if what else str(e)) from None
+        msg = str(e).removeprefix(f"{what}: ")  # the source's own message may start with the spec: said once
+        raise PartnerError(f"--partner {what}: {msg}" if what else msg) from None
     return Partner(name or _default_name(source, agent), agent.kind, agent.policy, agent.params, agent.layout,
                    agent.description, spec, agent.env)
 
