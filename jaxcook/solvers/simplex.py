@@ -109,18 +109,28 @@ def project(proj: SimplexProjector, x: jax.Array) -> jax.Array:
     no gathers, no reductions over the small axes: on XLA's CPU backend a batched contraction such as
     ``...fk,kj,...fj->...f`` runs as one tiny product per point, and a size-3 minor axis does not vectorise;
     the rows of the [2 F K, N] product (points on the minor axis) do.
+
+    Every step works on whole [F, N] / [K, N] slabs of that product (points still minor), and the weights
+    come out [K, N], transposed only at the end. Written instead as 4 K scalar-row expressions stacked on a
+    last axis (as until 2026-12-24), XLA fused them all into one loop over the [N, K] output that ran 100x
+    slower at N = 512-1024 (77 ms for 1,024 points on 2 CPU cores, against under 1 ms; the values are the
+    same bit for bit, tested). Each weight is divided by its point's total row by row: ``w / total`` over
+    a broadcast lets XLA multiply by the reciprocal instead, which changes the last bit.
     """
     k = proj.archetypes.shape[0]
     nf = proj.const.shape[0] // (2 * k)
     batch = x.shape[:-1]
     xt = x.reshape(-1, x.shape[-1]).T  # [d, N]: points on the minor axis, so every row below is contiguous
     out = proj.lin.T @ xt + proj.const[:, None]  # [2 F K, N]: weights (face-major), then scores
-    scores = [functools.reduce(jnp.minimum, [out[nf * k + f * k + j] for j in range(k)]) for f in range(nf)]
-    best = functools.reduce(jnp.maximum, scores)
-    picks = [(sc >= best).astype(out.dtype) for sc in scores]
-    w = [jnp.maximum(sum(picks[f] * out[f * k + j] for f in range(nf)), 0.0) for j in range(k)]
-    total = jnp.maximum(sum(w), jnp.finfo(out.dtype).tiny)
-    return jnp.stack([v / total for v in w], axis=-1).reshape(batch + (k,))
+    n = out.shape[-1]
+    face_w = out[: nf * k].reshape(nf, k, n)  # [F, K, N]
+    face_s = out[nf * k:].reshape(nf, k, n)
+    scores = functools.reduce(jnp.minimum, [face_s[:, j] for j in range(k)])  # [F, N]
+    best = functools.reduce(jnp.maximum, [scores[f] for f in range(nf)])  # [N]
+    picks = (scores >= best).astype(out.dtype)  # [F, N]
+    w = jnp.maximum(sum(picks[f] * face_w[f] for f in range(nf)), 0.0)  # [K, N]
+    total = jnp.maximum(sum(w[j] for j in range(k)), jnp.finfo(out.dtype).tiny)  # [N]
+    return jnp.stack([w[j] / total for j in range(k)]).T.reshape(batch + (k,))
 
 
 def simplex_lstsq(x, archetypes) -> jax.Array:
