@@ -683,7 +683,12 @@ def _question(r: _Reader) -> Question:
 
 def parse_study(data: Mapping, path: str | Path, root: str | Path | None = None,
                 check_sources: bool = True) -> Study:
-    """A :class:`Study` from parsed TOML ``data`` (as :func:`load_study`, for a file already read)."""
+    """A :class:`Study` from parsed TOML ``data`` (as :func:`load_study`, for a file already read).
+
+    Long: it reads the study file's tables in the file's order, one short block each (study, texts, game,
+    practice, agents, order, questions, recruiting, completion), every key checked where it is read; split,
+    the blocks would pass the reader and half the parsed values between them.
+    """
     path = Path(path).resolve()
     root = path.parent if root is None else Path(root).resolve()
     top = _Reader(dict(data), "", path.name)

@@ -33,10 +33,7 @@ from typing import Any
 
 from jaxcook.study.config import AnswerError, AttentionQuestion, Stage, Study, validate_answers
 from jaxcook.study.store import COMPLETED, DROPPED, IN_PROGRESS, create_tables, outcome_of
-from jaxcook.web.games import GameConfig
-from jaxcook.web.partners import HUMAN, Partner
-from jaxcook.web.server import LIVE, Game, GameResult, PlayServer, Session
-from jaxcook.web.storage import token_digest
+from jaxcook.web import HUMAN, LIVE, Extension, Game, GameConfig, GameResult, Partner, PlayServer, Session, token_digest
 
 #: the practice partner's name on the play server (agent names are the study file's)
 PRACTICE = "__practice__"
@@ -87,10 +84,15 @@ def study_partners(study: Study, load) -> tuple[Partner, ...]:
     return tuple(out)
 
 
-class StudyFlow:
-    """The study's live side. ``countdown_s``: seconds between a game's page connecting and its first tick."""
+class StudyFlow(Extension):
+    """The study's live side, an :class:`~jaxcook.web.Extension` of the play server (its tables, its start,
+    stop and game-end hooks; its routes are :mod:`jaxcook.study.app`'s, given at construction).
+    ``countdown_s``: seconds between a game's page connecting and its first tick."""
 
-    def __init__(self, study: Study, server: PlayServer, countdown_s: float = 3.0, clock=time.time):
+    name = "study"
+
+    def __init__(self, study: Study, server: PlayServer, countdown_s: float = 3.0, clock=time.time,
+                 routes: tuple = ()):
         missing = [a.name for a in study.agents if a.kind != "human" and a.name not in server.partners]
         if study.practice.max_games > 0 and PRACTICE not in server.partners:
             missing.append(PRACTICE)
@@ -100,6 +102,7 @@ class StudyFlow:
             raise ValueError(f"the play server does not serve {study.game.layout!r} (it has {list(server.layouts)})")
         self.study = study
         self.server = server
+        self._routes = tuple(routes)
         self.countdown_s = countdown_s
         self.clock = clock
         self.design = study.design()
@@ -110,14 +113,24 @@ class StudyFlow:
         self.lobby_since: dict[int, float] = {}  # lobby game id -> when it opened (the event loop's clock)
         self._assign_lock = asyncio.Lock()
         self._watcher: asyncio.Task | None = None
-        server.start_hooks.append(self.start)
-        server.stop_hooks.append(self.stop)
-        server.end_hooks.append(self.on_game_end)
+
+    # ------------------------------------------------------------------------- the extension's hooks
+    def routes(self) -> tuple:
+        return self._routes
+
+    def create_tables(self, con) -> None:
+        create_tables(con)
+
+    async def on_start(self) -> None:
+        await self.start()
+
+    async def on_stop(self) -> None:
+        await self.stop()
 
     # ------------------------------------------------------------------------------- start, recovery
     async def start(self) -> None:
-        """Create the tables, load every participant of this study, settle the games a stopped server left."""
-        await self.server.recorder.transaction(create_tables)
+        """Load every participant of this study, settle the games a stopped server left (the tables exist:
+        :meth:`create_tables` ran first)."""
         name = self.study.name
 
         def load(con):
@@ -128,7 +141,7 @@ class StudyFlow:
                              (name,)).fetchall()
             return ps, gs
 
-        ps, gs = await self.server.recorder.transaction(load)
+        ps, gs = await self.server.transaction(load)
         for pid, digest, row, stage, status, practice, ext, seen, outcome, params in ps:
             p = Participant(pid, digest, row, stage, status, practice, ext, seen, self.study.plan(row),
                             outcome_of(status, outcome), json.loads(params) if params else {})
@@ -234,7 +247,7 @@ class StudyFlow:
                             "?, ?)", (pid, self.study.name, digest, row, IN_PROGRESS, ext, now, now,
                                       json.dumps(params) if params else None))
 
-            await self.server.recorder.transaction(insert)
+            await self.server.transaction(insert)
             p = Participant(pid, digest, row, 1, IN_PROGRESS, 0, ext, now, self.study.plan(row), params=params)
             self.participants[pid] = p
             self.by_token[digest] = pid
@@ -317,7 +330,7 @@ class StudyFlow:
         if waiting is not None and waiting.status == "waiting" and waiting.sessions[1] is None:
             del self.lobby[st.agent]
             self.server.seat(waiting, 1, session)
-            await self.server.recorder.set_participants(waiting.id, waiting.participants)
+            await self.server.record_participants(waiting)
             game = waiting
         else:
             config = GameConfig(layout=g.layout, seats=(HUMAN, HUMAN), steps=g.steps, tick_hz=g.tick_hz,
@@ -347,7 +360,7 @@ class StudyFlow:
             p.attempts[stage] = p.attempts.get(stage, 0) + 1
         if game.config.record:
             st = p.current
-            await self.server.recorder.transaction(lambda con: con.execute(
+            await self.server.transaction(lambda con: con.execute(
                 "INSERT INTO study_games (game, participant, study, stage, position, agent, attempt, practice, "
                 "status) VALUES (?, ?, ?, ?, ?, ?, ?, ?, 'live')",
                 (game.id, p.id, self.study.name, stage, st.position, agent, p.attempts.get(stage, 0),
@@ -377,7 +390,7 @@ class StudyFlow:
             else:
                 self._write_stage(con, p, nxt, done, now)
 
-        await self.server.recorder.transaction(write)
+        await self.server.transaction(write)
         if screened:
             p.status, p.outcome = DROPPED, "screened_out"
         else:
@@ -396,7 +409,7 @@ class StudyFlow:
 
     async def _end(self, p: Participant, outcome: str) -> None:
         """``p`` leaves before the end with ``outcome`` (dropped: their row is free again)."""
-        await self.server.recorder.transaction(self._write_end, p, outcome, self.clock())
+        await self.server.transaction(self._write_end, p, outcome, self.clock())
         p.status, p.outcome = DROPPED, outcome
 
     def _moved(self, p: Participant, stage: int, done: bool) -> None:
@@ -407,7 +420,7 @@ class StudyFlow:
     async def _advance(self, p: Participant, stage: int) -> None:
         stage = min(stage, len(p.plan) - 1)
         done = p.plan[stage].kind == "debrief"
-        await self.server.recorder.transaction(self._write_stage, p, stage, done, self.clock())
+        await self.server.transaction(self._write_stage, p, stage, done, self.clock())
         self._moved(p, stage, done)
 
     async def on_game_end(self, result: GameResult) -> None:
@@ -431,7 +444,7 @@ class StudyFlow:
         """A game of ``p`` at ``stage`` ended with ``status`` ("over" or "aborted"): mark it, and move on."""
         outcome = "over" if status == "over" else "interrupted"
         if gid >= 0:  # recorded
-            await self.server.recorder.transaction(lambda con: con.execute(
+            await self.server.transaction(lambda con: con.execute(
                 "UPDATE study_games SET status = ? WHERE game = ? AND participant = ?", (outcome, gid, p.id)))
         if p.stage != stage or p.status != IN_PROGRESS:
             return
@@ -439,7 +452,7 @@ class StudyFlow:
             if outcome == "over":
                 p.practice_games += 1
                 n = p.practice_games
-                await self.server.recorder.transaction(lambda con: con.execute(
+                await self.server.transaction(lambda con: con.execute(
                     "UPDATE study_participants SET practice_games = ? WHERE participant = ? AND study = ?",
                     (n, p.id, self.study.name)))
             return
@@ -461,7 +474,7 @@ class StudyFlow:
         now = self.clock()
         if now - p.seen > 5.0:  # at most one write per few seconds of polling
             p.seen = now
-            await self.server.recorder.transaction(lambda con: con.execute(
+            await self.server.transaction(lambda con: con.execute(
                 "UPDATE study_participants SET seen = ? WHERE participant = ? AND study = ?",
                 (now, p.id, self.study.name)))
 
@@ -477,7 +490,7 @@ class StudyFlow:
             con.executemany("UPDATE study_participants SET status = ?, outcome = ? WHERE participant = ? AND study = ?",
                             [(DROPPED, "timed_out", p.id, self.study.name) for p in gone])
 
-        await self.server.recorder.transaction(write)
+        await self.server.transaction(write)
         for p in gone:
             p.status, p.outcome = DROPPED, "timed_out"
 

@@ -37,9 +37,7 @@ from jaxcook.study.config import Study, source_kind
 from jaxcook.study.store import COMPLETED, StudyStoreError
 from jaxcook.styles.clusters import assign_clusters
 from jaxcook.styles.features import NUM_COUNTERS, StyleTable, raw_features, replayed_counts
-from jaxcook.web.codec import decode_states
-from jaxcook.web.export import read_game
-from jaxcook.web.storage import open_readonly
+from jaxcook.web import decode_states, open_readonly, read_game
 
 #: recorded steps are padded to a multiple of this before the replay, so a few compiles serve any study
 PAD = 1024

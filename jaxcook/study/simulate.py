@@ -27,7 +27,7 @@ from jaxcook.env import make_params
 from jaxcook.env.interop import state_from_arrays
 from jaxcook.env.layouts import build_layout, layout_spec
 from jaxcook.env.types import Action
-from jaxcook.web.codec import decode_state
+from jaxcook.web import decode_state
 
 KEYS = {Action.NORTH: "ArrowUp", Action.SOUTH: "ArrowDown", Action.EAST: "ArrowRight", Action.WEST: "ArrowLeft",
         Action.INTERACT: "Space"}

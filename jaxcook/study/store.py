@@ -27,7 +27,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from jaxcook.study.config import Study
-from jaxcook.web.storage import open_readonly
+from jaxcook.web import open_readonly
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS study_participants (

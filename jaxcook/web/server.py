@@ -1,10 +1,11 @@
-"""The play server's live side: participants, sessions, the lobby, games, connections and the tick loops.
+"""The play server's live side: participants, games and the tick loops (:class:`PlayServer`, :class:`TickLoop`).
 
-:class:`PlayServer` is what a study builds on (``jaxcook.study``): it creates participants and sessions
-(each session holds an unguessable token that binds one browser to one seat of one game), starts games
-configured by the caller (:class:`~jaxcook.web.games.GameConfig`: layout, seats, length, tick rate), pairs
-two people in a lobby for human-human games, and calls the hooks in :attr:`PlayServer.end_hooks` when a game
-ends (after its last tick is committed).
+:class:`PlayServer` is what a study builds on (``jaxcook.study``, an :class:`~jaxcook.web.extension.Extension`):
+it creates participants and sessions (:mod:`jaxcook.web.sessions`: an unguessable token binds one browser to one
+seat of one game), starts games configured by the caller (:class:`~jaxcook.web.games.GameConfig`: layout, seats,
+length, tick rate), pairs two people in the lobby for human-human games, seats and unseats the connections of
+:mod:`jaxcook.web.transport`, and calls the hooks in :attr:`PlayServer.end_hooks` when a game ends (after its
+last tick is committed).
 
 One :class:`TickLoop` per tick rate runs as a background task (started in the app's lifespan). Each tick:
 admit games whose countdown ended, take every seat's latest key (STAY if none), run the jitted tick for the
@@ -22,13 +23,11 @@ import asyncio
 import collections
 import concurrent.futures
 import dataclasses
-import gc
 import inspect
 import itertools
 import json
 import logging
 import math
-import secrets
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -39,17 +38,16 @@ import numpy as np
 
 from jaxcook.env.render import COLORS, PLAYER_COLORS
 from jaxcook.web.codec import BatchEncoder, encode_states
+from jaxcook.web.collector import CollectorPacer
 from jaxcook.web.games import DEFAULT_BUCKETS, Arena, GameConfig, GameConfigError, TickEngine
-from jaxcook.web.messages import Hello, Key, MessageError, Ping, PlayRequest, parse_client_message
+from jaxcook.web.messages import PlayRequest
 from jaxcook.web.partners import HUMAN, Partner
+from jaxcook.web.sessions import Lobby, Session, SessionTable
 from jaxcook.web.storage import Recorder
+from jaxcook.web.transport import LIVE, Connection, handle_websocket
 
 log = logging.getLogger("jaxcook.web")
 
-LIVE = ("waiting", "countdown", "playing", "paused")
-HELLO_TIMEOUT_S = 10.0
-#: a connection whose unsent messages pile up past this is too slow: it is closed (it can reconnect)
-MAX_QUEUED = 256
 
 
 _DEFAULT_PORTS = {"http": 80, "https": 443}
@@ -127,19 +125,6 @@ class ServerConfig:
         return dataclasses.replace(self, public_origins=tuple(check_public_origin(o) for o in self.public_origins))
 
 
-@dataclasses.dataclass
-class Session:
-    """A browser's credential: the token binds it to a participant and to at most one live game."""
-
-    token: str
-    participant: int
-    id: int = 0
-    game: Game | None = None
-    seat: int | None = None
-    games: list[int] = dataclasses.field(default_factory=list)  # every game it played (for its replays)
-    may_replay: bool = True  # False: its games' replays are the admin's only (a blinded study's sessions)
-
-
 @dataclasses.dataclass(frozen=True)
 class GameResult:
     """What the end hooks receive."""
@@ -210,95 +195,6 @@ class Game:
                 c.push(text, state)
 
 
-class Connection:
-    """One websocket: its own sender task (a slow client never holds up a tick), a key-rate token bucket,
-    and counts of what it sent that was refused."""
-
-    def __init__(self, ws, server: PlayServer):
-        self.ws = ws
-        self.server = server
-        self.session: Session | None = None
-        self.game: Game | None = None
-        self.seat: int | None = None
-        self.queue: collections.deque = collections.deque()
-        self.wake = asyncio.Event()
-        self.closed = False
-        self.sender: asyncio.Task | None = None
-        self.tokens = server.config.key_burst
-        self.refilled = time.monotonic()
-        self.rejected: collections.Counter = collections.Counter()
-        self.received = 0
-        #: (code, reason) once the server decided to close this connection from its receive side: the handler
-        #: stops reading, sends what is queued (the refusals) and then a real close frame
-        self.closing: tuple[int, str] | None = None
-
-    def push(self, text: str, state: bool = False) -> None:
-        """Queue a message; a state replaces an unsent state at the end of the queue (latest wins)."""
-        if self.closed:
-            return
-        if state and self.queue and self.queue[-1][0]:
-            self.queue[-1] = (True, text)
-        else:
-            self.queue.append((state, text))
-        if len(self.queue) > MAX_QUEUED:
-            self.closed = True
-            self.queue.clear()
-            asyncio.ensure_future(self._close(1008, "too slow: messages piled up"))
-        self.wake.set()
-
-    def send_json(self, obj: dict) -> None:
-        self.push(json.dumps(obj, separators=(",", ":")))
-
-    def start(self) -> None:
-        self.sender = asyncio.ensure_future(self._send_loop())
-
-    async def _send_loop(self) -> None:
-        try:
-            while not self.closed:
-                await self.wake.wait()
-                self.wake.clear()
-                while self.queue and not self.closed:
-                    _, text = self.queue.popleft()
-                    await self.ws.send_text(text)
-                    self.server.messages_out += 1
-        except Exception:  # the socket went away: the receive side notices and detaches
-            self.closed = True
-
-    async def _close(self, code: int, reason: str) -> None:
-        try:
-            await self.ws.close(code=code, reason=reason[:120])
-        except Exception:
-            pass
-
-    async def close(self, code: int = 1000, reason: str = "") -> None:
-        """Send what is queued, then close."""
-        if self.sender is not None and not self.sender.done():
-            self.wake.set()
-            for _ in range(50):
-                if not self.queue:
-                    break
-                await asyncio.sleep(0.01)
-        self.closed = True
-        await self._close(code, reason)
-
-    def stop(self) -> None:
-        self.closed = True
-        self.wake.set()
-        if self.sender is not None:
-            self.sender.cancel()
-
-    def allow(self) -> bool:
-        """Token bucket: ``key_rate`` messages per second, bursts of ``key_burst``."""
-        now = time.monotonic()
-        cfg = self.server.config
-        self.tokens = min(cfg.key_burst, self.tokens + (now - self.refilled) * cfg.key_rate)
-        self.refilled = now
-        if self.tokens < 1.0:
-            return False
-        self.tokens -= 1.0
-        return True
-
-
 def _fmt_score(x: float) -> str:
     return str(int(x)) if float(x).is_integer() else f"{x:.6g}"
 
@@ -353,9 +249,39 @@ class TickLoop:
             self.ending.append((game, status, reason))
 
     async def tick(self, now: float, wall: float, late: float) -> None:
-        server, arena = self.server, self.arena
+        """One tick: admit games whose countdown ended, step the batch, end what ended, commit, broadcast."""
         self.ticks += 1
-        started: list[Game] = []
+        started = self._admit(now)
+        slots = np.nonzero(self.arena.active)[0]
+        games = [self.arena.slots[slot] for slot in slots.tolist()]  # slots may move when the batch shrinks below
+        rows, texts, step_s = await self._step(slots, games, wall, late) if len(slots) else ([], [], 0.0)
+        ended, finished = self._end_requested(wall)
+        first_row = {id(g): i for i, g in enumerate(g for g in games if g.config.record)}
+        begun = [(wall, g.id, first_row[id(g)]) for g in started if g.config.record and id(g) in first_row]
+        server = self.server
+        commit_s = await server.recorder.write_tick(rows, ended, begun) if (rows or ended or begun) else 0.0
+        t2 = time.perf_counter()
+        for g in started:
+            g.broadcast(json.dumps(g.status_message(now)))
+        for i, g in enumerate(games):
+            g.broadcast(f'{{"type":"state","step":{g.step},"score":{_fmt_score(g.score)},'
+                        f'"state":{texts[i]}}}', state=True)
+        for g in finished:
+            if g.status == "over" or g.step:  # the last state, then the end
+                g.broadcast(f'{{"type":"state","step":{g.step},"score":{_fmt_score(g.score)},'
+                            f'"state":{g.state_text}}}', state=True)
+            g.broadcast(json.dumps({"type": "over", "status": g.status, "reason": g.reason, "score": g.score,
+                                    "steps": g.step, "game": g.id, "recorded": g.config.record}))
+            server.game_ended(g)
+        if len(slots) or finished:
+            self.lateness.append(late)
+            self.timings.append((len(slots), step_s, commit_s, time.perf_counter() - t2,
+                                 asyncio.get_running_loop().time() - now))
+
+    def _admit(self, now: float) -> list[Game]:
+        """Put the games whose countdown ended into the batch (queued while it is full); end the ones whose
+        grace ran out. The games that started."""
+        arena, started = self.arena, []
         for g in list(self.pending):
             if g.status == "countdown" and g.start_at is not None and now >= g.start_at:
                 name, seat = g.ai_seat
@@ -375,64 +301,49 @@ class TickLoop:
         for g in list(self.paused):
             if g.unattended_since is not None and now - g.unattended_since > g.config.grace_s:
                 self.request_end(g, "aborted", "disconnected")
+        return started
 
-        slots = np.nonzero(arena.active)[0]
-        games = [arena.slots[slot] for slot in slots.tolist()]  # slots may move when the batch shrinks below
-        rows, texts, step_s = [], [], 0.0
-        if len(slots):
-            inputs, kc, ks = arena.snapshot()
-            out = await asyncio.get_running_loop().run_in_executor(server.executor, arena.run, inputs, kc, ks)
-            step_s = out.seconds
-            texts = self.encoder.encode(arena.state, slots)
-            joint, sparse, shaped = out.joint.tolist(), out.sparse.tolist(), out.shaped.tolist()
-            kc, ks = out.key_client.tolist(), out.key_server.tolist()
-            for i, (slot, g) in enumerate(zip(slots.tolist(), games)):
-                r = sparse[slot]
-                g.score += r[0] + r[1]
-                if g.config.record:
-                    a, sh, c, s = joint[slot], shaped[slot], kc[slot], ks[slot]
-                    rows.append((g.id, g.step, g.state_text, a[0], a[1], r[0], r[1], sh[0], sh[1], g.score, wall,
-                                 None if math.isnan(c[0]) else c[0], None if math.isnan(c[1]) else c[1],
-                                 None if math.isnan(s[0]) else s[0], None if math.isnan(s[1]) else s[1], late))
-                g.step += 1
-                g.state_text = texts[i]
-                if g.step >= g.config.steps:
-                    self.request_end(g, "over", "completed")
+    async def _step(self, slots: np.ndarray, games: list[Game], wall: float, late: float):
+        """The jitted tick off the event loop; each game's score, step and new state text, and the rows to
+        record. ``(rows, state texts, seconds of the jitted call)``."""
+        arena = self.arena
+        inputs, kc, ks = arena.snapshot()
+        out = await asyncio.get_running_loop().run_in_executor(self.server.executor, arena.run, inputs, kc, ks)
+        texts = self.encoder.encode(arena.state, slots)
+        joint, sparse, shaped = out.joint.tolist(), out.sparse.tolist(), out.shaped.tolist()
+        kc, ks = out.key_client.tolist(), out.key_server.tolist()
+        rows = []
+        for i, (slot, g) in enumerate(zip(slots.tolist(), games)):
+            r = sparse[slot]
+            g.score += r[0] + r[1]
+            if g.config.record:
+                a, sh, c, s = joint[slot], shaped[slot], kc[slot], ks[slot]
+                rows.append((g.id, g.step, g.state_text, a[0], a[1], r[0], r[1], sh[0], sh[1], g.score, wall,
+                             None if math.isnan(c[0]) else c[0], None if math.isnan(c[1]) else c[1],
+                             None if math.isnan(s[0]) else s[0], None if math.isnan(s[1]) else s[1], late))
+            g.step += 1
+            g.state_text = texts[i]
+            if g.step >= g.config.steps:
+                self.request_end(g, "over", "completed")
+        return rows, texts, out.seconds
 
+    def _end_requested(self, wall: float) -> tuple[list, list[Game]]:
+        """End the games asked to end this tick (out of the batch, their sessions freed): the rows that record
+        their end, and the games."""
         ended, finished = [], []
         for g, status, reason in self.ending:
             g.status, g.reason = status, reason
             if g.slot is not None:
-                arena.remove(g.slot)
+                self.arena.remove(g.slot)
                 g.slot = None
             self.pending.discard(g)
             self.paused.discard(g)
-            server.forget(g)
+            self.server.forget(g)
             finished.append(g)
             if g.config.record:
                 ended.append((status, wall, g.step, g.score, reason, g.state_text or None, g.id))
         self.ending = []
-        first_row = {id(g): i for i, g in enumerate(g for g in games if g.config.record)}
-        begun = [(wall, g.id, first_row[id(g)]) for g in started if g.config.record and id(g) in first_row]
-        commit_s = await server.recorder.write_tick(rows, ended, begun) if (rows or ended or begun) else 0.0
-        t2 = time.perf_counter()
-        for g in started:
-            g.broadcast(json.dumps(g.status_message(now)))
-        if len(slots):
-            for i, g in enumerate(games):
-                g.broadcast(f'{{"type":"state","step":{g.step},"score":{_fmt_score(g.score)},'
-                            f'"state":{texts[i]}}}', state=True)
-        for g in finished:
-            if g.status == "over" or g.step:  # the last state, then the end
-                g.broadcast(f'{{"type":"state","step":{g.step},"score":{_fmt_score(g.score)},'
-                            f'"state":{g.state_text}}}', state=True)
-            g.broadcast(json.dumps({"type": "over", "status": g.status, "reason": g.reason, "score": g.score,
-                                    "steps": g.step, "game": g.id, "recorded": g.config.record}))
-            server.game_ended(g)
-        if len(slots) or finished:
-            self.lateness.append(late)
-            self.timings.append((len(slots), step_s, commit_s, time.perf_counter() - t2,
-                                 asyncio.get_running_loop().time() - now))
+        return ended, finished
 
 
 class PlayServer:
@@ -450,9 +361,9 @@ class PlayServer:
             self.partners, self.layouts)
         self.recorder: Recorder | None = None
         self.executor = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="jaxcook-tick")
-        self.sessions: dict[str, Session] = {}
+        self.sessions = SessionTable()
         self.games: dict[int, Game] = {}
-        self.lobby: dict[tuple, Game] = {}
+        self.lobby = Lobby()
         self.loops: dict[float, TickLoop] = {}
         self.end_hooks: list[Callable[[GameResult], Any]] = []
         #: coroutines run at the end of :meth:`start` (the database is open): how a study loads its state
@@ -467,9 +378,7 @@ class PlayServer:
         self.started = False
         self._warmer: concurrent.futures.Future | None = None
         self.log = log.info
-        self.gc_count, self.gc_seconds, self.gc_max, self._gc_t0 = 0, 0.0, 0.0, 0.0
-        self._gc_threshold: tuple | None = None
-        self._last_full_gc = 0.0
+        self.collector = CollectorPacer(self.config.full_gc_s)
 
     # ------------------------------------------------------------------------------------ lifecycle
     async def start(self) -> None:
@@ -486,13 +395,7 @@ class PlayServer:
                 .submit(lambda: [self.engine.warm(b, self.log) for b in self.engine.buckets[1:]])
         self.loop_for(self.game_defaults.tick_hz)
         self.started = True
-        gc.collect()
-        gc.freeze()  # what exists now lives as long as the server: the collector need not walk it each tick
-        gc.callbacks.append(self._gc_timer)
-        if self.config.full_gc_s is not None:
-            self._gc_threshold = gc.get_threshold()
-            gc.set_threshold(self._gc_threshold[0], self._gc_threshold[1], 1_000_000)  # no automatic full pass
-            self._last_full_gc = time.monotonic()
+        self.collector.start()
         for hook in self.start_hooks:
             r = hook()
             if inspect.isawaitable(r):
@@ -546,34 +449,33 @@ class PlayServer:
         if self.recorder is not None:
             self.recorder.close()
         self.executor.shutdown(wait=False)
-        if self._gc_timer in gc.callbacks:
-            gc.callbacks.remove(self._gc_timer)
-        if self._gc_threshold is not None:
-            gc.set_threshold(*self._gc_threshold)
-            self._gc_threshold = None
-        gc.unfreeze()  # hand the process's collector back as it was
+        self.collector.stop()
 
     def maybe_full_gc(self) -> None:
-        """The collector's full pass, right after a tick, every ``full_gc_s`` seconds, then a freeze: the next
-        pass walks only what was born since, so its pause scales with the churn, not with the number of open
-        connections. When no game is live everything is unfrozen and collected (cyclic garbage among frozen
-        objects waits for such an idle moment)."""
-        if self._gc_threshold is None or time.monotonic() - self._last_full_gc < self.config.full_gc_s:
-            return
-        if not any(g.status in ("countdown", "playing", "paused") for g in self.games.values()):
-            gc.unfreeze()
-        gc.collect()
-        gc.freeze()
-        self._last_full_gc = time.monotonic()
+        """After a tick: the collector's paced full pass (:class:`~jaxcook.web.collector.CollectorPacer`)."""
+        self.collector.after_tick(idle=not any(g.status in ("countdown", "playing", "paused")
+                                               for g in self.games.values()))
 
-    def _gc_timer(self, phase: str, info: dict) -> None:
-        if phase == "start":
-            self._gc_t0 = time.perf_counter()
-        else:
-            dt = time.perf_counter() - self._gc_t0
-            self.gc_count += 1
-            self.gc_seconds += dt
-            self.gc_max = max(self.gc_max, dt)
+    def extend(self, ext) -> None:
+        """Register an :class:`~jaxcook.web.extension.Extension`'s hooks: at start its tables (one transaction),
+        then its ``on_start``; its ``on_stop`` first at stop; its ``on_game_end`` for every game that ends."""
+
+        async def start():
+            await self.transaction(ext.create_tables)
+            await ext.on_start()
+
+        self.start_hooks.append(start)
+        self.stop_hooks.append(ext.on_stop)
+        self.end_hooks.append(ext.on_game_end)
+
+    async def transaction(self, fn, *args):
+        """``fn(con, *args)`` in one transaction on the server's database, in order with the ticks; its result."""
+        return await self.recorder.transaction(fn, *args)
+
+    async def record_participants(self, g: Game) -> None:
+        """Write who sits in ``g`` now (after :meth:`seat` filled a lobby game's second seat)."""
+        if g.config.record:
+            await self.recorder.set_participants(g.id, g.participants)
 
     def loop_for(self, tick_hz: float) -> TickLoop:
         key = round(float(tick_hz), 6)
@@ -587,17 +489,10 @@ class PlayServer:
         return await self.recorder.new_participant(label, info)
 
     async def new_session(self, participant: int, may_replay: bool = True) -> Session:
-        token = secrets.token_urlsafe(24)
-        s = Session(token=token, participant=participant, may_replay=may_replay)
-        s.id = await self.recorder.new_session(participant, token)
-        self.sessions[token] = s
-        return s
+        return await self.sessions.new(self.recorder, participant, may_replay)
 
     def session(self, token: str | None) -> Session | None:
-        if not token:
-            return None
-        s = self.sessions.get(token)
-        return s if s is not None and secrets.compare_digest(s.token, token) else None
+        return self.sessions.get(token)
 
     async def create_game(self, config: GameConfig, humans: Sequence[Session | None]) -> Game:
         """Start a game: ``humans[k]`` sits in the k-th human seat (``None``: a seat left open, e.g. for the
@@ -664,15 +559,14 @@ class PlayServer:
         base = dataclasses.replace(self.game_defaults, layout=layout)
         if req.partner == HUMAN:
             key = (layout, base.steps, base.tick_hz)
-            g = self.lobby.get(key)
-            if g is not None and g.status == "waiting" and g.sessions[1] is None:
-                del self.lobby[key]
+            g = self.lobby.take(key)
+            if g is not None:
                 self._seat(g, 1, session)
                 if g.config.record:
                     await self.recorder.set_participants(g.id, g.participants)
                 return session, g
             g = await self.create_game(dataclasses.replace(base, seats=(HUMAN, HUMAN)), [session, None])
-            self.lobby[key] = g
+            self.lobby.open(key, g)
             return session, g
         seats = (HUMAN, req.partner) if self.config.human_seat == 0 else (req.partner, HUMAN)
         return session, await self.create_game(dataclasses.replace(base, seats=seats), [session])
@@ -682,9 +576,7 @@ class PlayServer:
         for s in g.sessions:
             if s is not None and s.game is g:
                 s.game = None
-        for k, v in list(self.lobby.items()):
-            if v is g:
-                del self.lobby[k]
+        self.lobby.forget(g)
 
     def game_ended(self, g: Game) -> None:
         self.games.pop(g.id, None)
@@ -767,89 +659,9 @@ class PlayServer:
                 g.unattended_since = None  # "continue": the seat plays STAY until the end
         g.broadcast(json.dumps(g.status_message(now)))
 
-    def reject(self, conn: Connection, code: str, message: str) -> None:
-        """Count, log (rate-limited) and answer (the first few) a refused message; close after too many."""
-        conn.rejected[code] += 1
-        self.rejected[code] += 1
-        n = conn.rejected[code]
-        total = sum(conn.rejected.values())
-        if n <= 3 or n % 100 == 0:
-            gid = conn.game.id if conn.game else None
-            pid = conn.session.participant if conn.session else None
-            log.warning("rejected message (%s, #%d) from game %s seat %s: %s", code, n, gid, conn.seat, message)
-            self.recorder.log_event("rejected", f"{code} #{n}: {message}", gid, pid)
-        if n <= 3:
-            conn.send_json({"type": "error", "code": code, "message": message})
-        if total > self.config.max_rejected and conn.closing is None:
-            conn.closing = (1008, f"too many refused messages ({code})")
-
-    def on_message(self, conn: Connection, text: str | bytes) -> None:
-        self.messages_in += 1
-        conn.received += 1
-        if not conn.allow():
-            self.reject(conn, "rate_limited", f"more than {self.config.key_rate:g} messages per second")
-            return
-        try:
-            msg = parse_client_message(text)
-        except MessageError as e:
-            self.reject(conn, e.code, str(e))
-            return
-        if isinstance(msg, Key):
-            g = conn.game
-            if g is not None and g.status == "playing" and g.slot is not None:
-                g.loop.arena.set_key(g.slot, conn.seat, msg.action, msg.client_time, time.time())
-        elif isinstance(msg, Ping):
-            conn.send_json({"type": "pong", "id": msg.id, "server_time": time.time()})
-        elif isinstance(msg, Hello):
-            self.reject(conn, "already_bound", "this connection already has a session")
-
     async def handle_websocket(self, ws) -> None:
-        """The whole life of one websocket: hello (token), then keys until it closes."""
-        await ws.accept()
-        conn = Connection(ws, self)
-        conn.start()
-        try:
-            try:
-                first = await asyncio.wait_for(ws.receive(), HELLO_TIMEOUT_S)
-            except asyncio.TimeoutError:
-                await conn.close(4408, "no hello")
-                return
-            if first.get("type") == "websocket.disconnect":
-                return
-            try:
-                msg = parse_client_message(first.get("text") if first.get("text") is not None else first.get("bytes"))
-                if not isinstance(msg, Hello):
-                    raise MessageError("expected_hello", "the first message must be a hello with the session token")
-            except MessageError as e:
-                self.reject(conn, e.code, str(e))
-                await conn.close(4400, e.code)
-                return
-            session = self.session(msg.token)
-            if session is None:
-                self.reject(conn, "unknown_token", "unknown session token")
-                await conn.close(4401, "unknown session token")
-                return
-            if session.game is None or session.game.status not in LIVE:
-                conn.send_json({"type": "error", "code": "no_game", "message": "this session has no live game"})
-                await conn.close(4404, "no live game")
-                return
-            await self.attach(conn, session)
-            while True:
-                m = await ws.receive()
-                if m.get("type") == "websocket.disconnect":
-                    break
-                self.on_message(conn, m.get("text") if m.get("text") is not None else m.get("bytes", b""))
-                if conn.closing is not None:  # flooding or misbehaving: a real 1008 frame, not a dropped socket
-                    await conn.close(*conn.closing)
-                    break
-                if conn.closed:
-                    break
-        except Exception as e:  # a broken socket is the client's problem, never the server's
-            if type(e).__name__ not in ("WebSocketDisconnect", "ClientDisconnected", "ConnectionClosed"):
-                log.debug("websocket ended: %r", e)
-        finally:
-            self.detach(conn)
-            conn.stop()
+        """The whole life of one websocket (:func:`jaxcook.web.transport.handle_websocket`)."""
+        await handle_websocket(self, ws)
 
     # ----------------------------------------------------------------------------------------- views
     def menu(self) -> dict:
@@ -882,12 +694,11 @@ class PlayServer:
                 "tick_ms_p99": float(np.percentile(tm[:, 4], 99) * 1e3) if tm.size else None,
                 "step_ms_p99": float(np.percentile(tm[:, 1], 99) * 1e3) if tm.size else None,
                 "commit_ms_p99": float(np.percentile(tm[:, 2], 99) * 1e3) if tm.size else None}
-        out["gc"] = {"collections": self.gc_count, "seconds": round(self.gc_seconds, 4),
-                     "max_ms": round(self.gc_max * 1e3, 2)}
+        out["gc"] = self.collector.stats()
         return out
 
     def reset_stats(self) -> None:
-        self.gc_count, self.gc_seconds, self.gc_max = 0, 0.0, 0.0
+        self.collector.reset()
         for tl in self.loops.values():
             tl.lateness.clear()
             tl.timings.clear()
