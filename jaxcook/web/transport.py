@@ -130,6 +130,7 @@ def reject(server, conn: Connection, code: str, message: str) -> None:
     if total > server.config.max_rejected and conn.closing is None:
         conn.closing = (1008, f"too many refused messages ({code})")
 
+
 def on_message(server, conn: Connection, text: str | bytes) -> None:
     server.messages_in += 1
     conn.received += 1
@@ -149,6 +150,7 @@ def on_message(server, conn: Connection, text: str | bytes) -> None:
         conn.send_json({"type": "pong", "id": msg.id, "server_time": time.time()})
     elif isinstance(msg, Hello):
         reject(server, conn, "already_bound", "this connection already has a session")
+
 
 async def handle_websocket(server, ws) -> None:
     """The whole life of one websocket: hello (token), then keys until it closes."""
@@ -185,7 +187,7 @@ async def handle_websocket(server, ws) -> None:
             m = await ws.receive()
             if m.get("type") == "websocket.disconnect":
                 break
-            server.on_message(conn, m.get("text") if m.get("text") is not None else m.get("bytes", b""))
+            on_message(server, conn, m.get("text") if m.get("text") is not None else m.get("bytes", b""))
             if conn.closing is not None:  # flooding or misbehaving: a real 1008 frame, not a dropped socket
                 await conn.close(*conn.closing)
                 break
