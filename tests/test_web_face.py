@@ -59,9 +59,9 @@ def test_request_handlers_are_module_level_functions():
         assert getattr(inspect.getmodule(fn), fn.__name__) is fn
 
 
-def test_no_function_of_web_or_study_is_over_80_lines_without_a_reason():
+def test_no_function_of_rl_web_or_study_is_over_80_lines_without_a_reason():
     long = []
-    for pkg in ("web", "study"):
+    for pkg in ("rl", "web", "study"):
         for path in sorted((ROOT / pkg).glob("*.py")):
             rel = f"{pkg}/{path.name}"
             for node in ast.walk(ast.parse(path.read_text())):

@@ -370,7 +370,7 @@ def make_trainer(config: PPOConfig, partner: PartnerSpec | None = None) -> Train
 
     ``jax.vmap`` over keys/states gives independent seeds with identical compiled code.
 
-    Long on purpose (PureJaxRL's ``make_train`` shape): one closure over the config's static choices (self-play or
+    Long: on purpose (PureJaxRL's ``make_train`` shape): one closure over the config's static choices (self-play or
     a partner, its schedule, the mix, HSP weights, shapes), whose inner functions (``rollout``, its ``step``,
     ``partner_actions``, ``learn``, ``update_step``) are each short; split into module functions they would pass a
     dozen static values around, and the compiled programs must stay the ones every saved run was trained with.

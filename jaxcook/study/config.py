@@ -624,10 +624,13 @@ def _question(r: _Reader) -> Question:
 
 def parse_study(data: Mapping, path: str | Path, root: str | Path | None = None,
                 check_sources: bool = True) -> Study:
-    """A :class:`Study` from parsed TOML ``data`` (as :func:`load_study`, for a file already read). Long on purpose:
-    it reads the file's tables in the documented order with one reader, so every error names its dotted key and the
-    cross-checks (labels against names, the practice partner, the questions) see everything read before them; each
-    entry's own reading is a helper (``_agent``, ``_question``, ``_completion``, ``_length``)."""
+    """A :class:`Study` from parsed TOML ``data`` (as :func:`load_study`, for a file already read).
+
+    Long: it reads the study file's tables in the file's order with one reader, one short block each (study,
+    texts, game, practice, agents, order, questions, recruiting, completion), so every error names its dotted key
+    and the cross-checks (labels against names, the practice partner, the questions) see everything read before
+    them; each entry's own reading is a helper (``_agent``, ``_question``, ``_completion``, ``_length``).
+    """
     path = Path(path).resolve()
     root = path.parent if root is None else Path(root).resolve()
     top = _Reader(dict(data), "", path.name)
