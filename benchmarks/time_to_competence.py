@@ -39,6 +39,7 @@ from jaxcook.io.cli import nonnegative_int, positive_int, run_script
 from jaxcook.rl.competence import first_competent
 
 HERE = Path(__file__).resolve().parent
+HOLD = 10  # updates after the competent one that first_competent reads (its default)
 
 
 class BenchError(ValueError):
@@ -74,16 +75,22 @@ def _jaxcook_worker(seeds: int, seed: int, layout: str, chunk: int, max_env_step
     return run | {"config": {k: (list(v) if isinstance(v, tuple) else v) for k, v in vars(cfg).items()}}
 
 
-def _ippo_worker(repo: str, seed: int, layout: str, max_env_steps: int | None, env: str = "jaxmarl") -> dict:
+def _ippo_worker(repo: str, seed: int, layout: str, max_env_steps: int | None, env: str = "jaxmarl",
+                 stop: bool = False) -> dict:
     sys.path.insert(0, str(HERE))
     from peers.jaxmarl_ippo_script import run_ippo_script
+
+    def competent(steps, rets, wall):  # competent, with the updates after it that the rule reads
+        c = first_competent(steps, rets, wall)
+        return c is not None and len(rets) > c.update + HOLD
 
     def progress(rec):
         if rec[1] % (2048 * 50) == 0:
             print(f"IPPO ({env} env) seed {seed}: {rec[1]:>9,d} env steps, return {rec[2]:6.1f}", file=sys.stderr,
                   flush=True)
 
-    return run_ippo_script(repo, layout, seed, total_timesteps=max_env_steps, progress=progress, env=env)
+    return run_ippo_script(repo, layout, seed, total_timesteps=max_env_steps, progress=progress, env=env,
+                           stop_when_competent=competent if stop else None)
 
 
 TRAINERS = ("jaxcook", "ippo", "ippo_jaxcook")
@@ -117,7 +124,9 @@ def _summary(run: dict) -> dict:
         out["every_seed_competent_s"] = None if None in each else max(c.wall_s for c in each)
     rets = per.min(1) if per.ndim == 2 else per  # a population's curve: its worst seed
     comp = first_competent(run["env_steps"], rets, run["wall_s"])
-    return out | {"competent": None if comp is None else vars(comp), "final_return": float(np.mean(rets[-10:])),
+    stopped = bool(run.get("stopped"))  # --stop-when-competent: no final return (the budget was not trained)
+    return out | {"competent": None if comp is None else vars(comp), "stopped": stopped,
+                  "final_return": None if stopped else float(np.mean(rets[-10:])),
                   "total_wall_s": run["total_wall_s"], "env_steps": run["env_steps"][-1],
                   "env_steps_per_s": run["env_steps"][-1] / run["total_wall_s"]}
 
@@ -168,6 +177,8 @@ def main(argv=None):
                    help="a jaxcook PPO config field other than its default (repeatable), e.g. --set hidden=64,64")
     p.add_argument("--max-env-steps", type=positive_int, default=None,
                    help="cut both budgets to this many env steps (default: each trainer's own)")
+    p.add_argument("--stop-when-competent", action="store_true",
+                   help="the IPPO runs stop once competent (the config and its schedules unchanged; no final return)")
     p.add_argument("--out", default="benchmarks/results/time_to_competence")
     p.add_argument("--worker", choices=TRAINERS, default=None, help=argparse.SUPPRESS)
     p.add_argument("--worker-seed", type=nonnegative_int, default=0, help=argparse.SUPPRESS)
@@ -182,7 +193,7 @@ def main(argv=None):
                                   _overrides(a.set))
         else:
             res = _ippo_worker(a.jaxmarl_repo, a.worker_seed, a.layout, a.max_env_steps,
-                               env="jaxcook" if a.worker == "ippo_jaxcook" else "jaxmarl")
+                               env="jaxcook" if a.worker == "ippo_jaxcook" else "jaxmarl", stop=a.stop_when_competent)
         Path(a.worker_out).write_text(json.dumps(res))
         return
     trainers = tuple(t for t in a.trainers if not (a.no_peer and t.startswith("ippo")))
@@ -206,6 +217,7 @@ def main(argv=None):
     for s in range(a.seeds):
         for t in trainers:
             peer = ["--jaxmarl-repo", a.jaxmarl_repo] if t.startswith("ippo") else []
+            peer += ["--stop-when-competent"] if t.startswith("ippo") and a.stop_when_competent else []
             runs[t].append(_spawn(["--worker", t, "--worker-seed", str(s), *peer, *common], out / f"{t}_seed{s}.json"))
     if a.population:
         runs["population"].append(_spawn(["--worker", "jaxcook", "--worker-seeds", str(a.population), *common],
@@ -235,7 +247,10 @@ def main(argv=None):
         comp = [x["competent"] for x in r["per_seed"]]
         print(f"{name:10s} competent at " + ", ".join(
             "never" if c is None else f"{c['env_steps']:,} env steps / {c['wall_s']:.1f} s" for c in comp)
-            + f"; median {r['median_competent_s']} s; final return {r['median_final_return']:.1f}; "
+            + f"; median {r['median_competent_s']} s; final return "
+            + ("n/a (stopped when competent)" if r["median_final_return"] is None
+               else f"{r['median_final_return']:.1f}")
+            + "; "
             f"{r['median_env_steps_per_s']:,.0f} env-steps/s over the whole run")
     if "ratio_competent_s" in result:
         print(f"jaxcook competent x{result['ratio_competent_s']:.2f} sooner than the IPPO script (median wall clock)")

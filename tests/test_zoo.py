@@ -14,7 +14,7 @@ from jaxcook import zoo
 from jaxcook.agents.policy import BCPolicy, NetworkPolicy
 from jaxcook.io.checkpoints import read_metadata
 from jaxcook.web.partners import PartnerError, default_partners, load_partner
-from jaxcook.zoo.build import CHUNK, replay_chunk
+from jaxcook.zoo.build import CHUNK, replay_chunk, replay_pairings
 from jaxcook.zoo.recipe import KINDS, RECIPES
 
 AGENTS = zoo.list_agents()
@@ -44,17 +44,33 @@ def test_the_zoo_ships_agents_with_cards():
 @pytest.mark.slow
 @pytest.mark.parametrize("layout", LAYOUTS)
 def test_each_cards_numbers_replay_from_its_checkpoint(layout):
-    """Chunk 0 (8 games in each seat) of each agent's self-play games, and of the FCP agent's with H_proxy, replayed
-    from the shipped checkpoints: the returns the card lists, game for game (three compiled game loops a layout:
-    network + network, BC + BC, network + BC)."""
+    """Chunk 0 (8 games in each seat) of every pairing on each card of the layout (each agent with itself, with
+    H_proxy and with every other zoo agent of the layout), replayed from the shipped checkpoints: the returns the
+    card lists, game for game. All of a layout's pairings are one call of one compiled program (a compile per
+    layout shape), not a game loop per combination of policy kinds."""
     agents = {n.split("/")[0]: zoo.load(n) for n in AGENTS if n.endswith("/" + layout)}
-    for kind, agent in agents.items():
-        pairs = agent.card["scores"]["pairs"]
-        partners = [kind] + (["h_proxy"] if kind == "fcp" and "h_proxy" in agents else [])
-        for other in partners:
-            got = replay_chunk(agent, agents[other], agent.card["scores"]["seed"], 0)
-            np.testing.assert_array_equal(got, np.asarray(pairs[f"{other}/{layout}"]["games"][0]),
-                                          err_msg=f"{kind} with {other} on {layout}")
+    pairings = [(a, b) for a in agents for b in agents]
+    seed = agents["fcp"].card["scores"]["seed"]
+    assert all(a.card["scores"]["seed"] == seed for a in agents.values())
+    got = replay_pairings(agents, pairings, seed, 0)
+    assert got.shape == (len(pairings), 2, CHUNK)
+    for (kind, other), g in zip(pairings, got):
+        card = agents[kind].card["scores"]["pairs"][f"{other}/{layout}"]
+        np.testing.assert_array_equal(g, np.asarray(card["games"][0]), err_msg=f"{kind} with {other} on {layout}")
+
+
+def test_one_program_plays_a_pairing_as_its_own_game_loop():
+    """The shared program (EitherPolicy, all pairings in one call) plays a pairing as the pairing's own game loop
+    does (replay_chunk): the network agent with the BC agent in both seatings, and each with itself, on a chunk no
+    card test replays."""
+    agents = {k: zoo.load(f"{k}/cramped_room") for k in ("fcp", "h_proxy")}
+    got = replay_pairings(agents, [("fcp", "h_proxy"), ("fcp", "fcp"), ("h_proxy", "h_proxy")], 0, 3)
+    np.testing.assert_array_equal(got[0], replay_chunk(agents["fcp"], agents["h_proxy"], 0, 3))
+    card = agents["fcp"].card["scores"]["pairs"]
+    np.testing.assert_array_equal(got[1], np.asarray(card["fcp/cramped_room"]["games"][3]))
+    np.testing.assert_array_equal(got[2], np.asarray(agents["h_proxy"].card["scores"]["pairs"]["h_proxy/cramped_room"]
+                                                     ["games"][3]))
+    assert not np.array_equal(got[0], np.asarray(card["h_proxy/cramped_room"]["games"][0]))  # chunks differ
 
 
 def test_loading_and_refusals():

@@ -32,6 +32,11 @@ class PeerError(ValueError):
     """A checkout without the script, or an environment that cannot run it; the message says which."""
 
 
+class _Competent(Exception):
+    """Raised from the script's logging callback once the run is competent (``stop_when_competent``): XLA aborts
+    the training program there, the rest of the budget is not trained."""
+
+
 def _number(v):
     if isinstance(v, str):
         try:
@@ -91,10 +96,16 @@ def script_source(repo: str | Path, env: str = "jaxmarl") -> str:
 
 
 def run_ippo_script(repo: str | Path, layout: str = "cramped_room", seed: int = 0,
-                    total_timesteps: float | None = None, progress=None, env: str = "jaxmarl") -> dict:
+                    total_timesteps: float | None = None, progress=None, env: str = "jaxmarl",
+                    stop_when_competent=None) -> dict:
     """Train one seed with the script's ``make_train`` (on JaxMARL's env, or ``env="jaxcook"`` on jaxcook's
     face); returns the curve (per update: env steps, logged return, wall seconds since the start, compile
-    included) and the config used."""
+    included) and the config used.
+
+    ``stop_when_competent(env_steps, returns, wall_s) -> bool``, if given, is asked after every logged update;
+    once it says yes the training program is aborted from the logging callback (the config, its learning-rate
+    and shaping schedules included, unchanged: the run up to there is the one the full budget trains) and the
+    result has ``"stopped": True``."""
     config = read_config(repo)
     source = script_source(repo, env)
     records: list[tuple[float, int, float]] = []
@@ -104,6 +115,10 @@ def run_ippo_script(repo: str | Path, layout: str = "cramped_room", seed: int = 
         records.append(rec)
         if progress is not None:
             progress(rec)
+        if stop_when_competent is not None:
+            done = sorted(records, key=lambda r: r[1])
+            if stop_when_competent([r[1] for r in done], [r[2] for r in done], [r[0] - t0 for r in done]):
+                raise _Competent
 
     with _stubs(log):
         try:
@@ -126,12 +141,18 @@ def run_ippo_script(repo: str | Path, layout: str = "cramped_room", seed: int = 
         if total_timesteps is not None:
             config["TOTAL_TIMESTEPS"] = float(total_timesteps)
         t0 = time.perf_counter()
+        stopped = False
         with contextlib.redirect_stdout(sys.stderr):  # the script prints the obs shape while tracing
-            out = jax.jit(mod.make_train(config))(jax.random.PRNGKey(seed))
-            jax.block_until_ready(out["metrics"])
+            try:
+                out = jax.jit(mod.make_train(config))(jax.random.PRNGKey(seed))
+                jax.block_until_ready(out["metrics"])
+            except Exception as e:  # the callback's _Competent comes back as XLA's runtime error
+                if stop_when_competent is None or "_Competent" not in f"{type(e).__name__} {e}":
+                    raise
+                stopped = True
         wall = time.perf_counter() - t0
     records.sort(key=lambda r: r[1])
     shown = {k: v for k, v in config.items() if k not in ("ENV_KWARGS", "ENTITY", "PROJECT", "WANDB_MODE")}
     return {"env_steps": [r[1] for r in records], "returns": [r[2] for r in records],
-            "wall_s": [r[0] - t0 for r in records], "total_wall_s": wall,
+            "wall_s": [r[0] - t0 for r in records], "total_wall_s": wall, "stopped": stopped,
             "config": shown | {"layout": layout, "env": env}}

@@ -5,11 +5,15 @@ The scores: mean sparse return per 400-step game (sampled actions, the 2019 eval
 itself, with H_proxy and with each of the layout's other zoo agents, both seatings, in chunks of
 :data:`CHUNK` games per seating; chunk ``c`` of a pairing is played with ``fold_in(pair key, c)`` by one compiled
 program of fixed size, so the card's per-game returns can be replayed exactly from the checkpoints, a chunk at a
-time (:func:`replay_chunk`, what the suite's test does).
+time: :func:`replay_chunk` for one pairing, :func:`replay_pairings` for all of a layout's pairings in one call of
+one compiled program (:class:`EitherPolicy`: what the cards are scored with, and what the suite's test replays;
+both give the same games).
 """
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import hashlib
 import json
 import shutil
@@ -19,10 +23,12 @@ import zlib
 from pathlib import Path
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
-from jaxcook.agents.play import jit_play_both_seats
-from jaxcook.env import make_params
+from jaxcook.agents.play import jit_play_both_seats, play_both_seats
+from jaxcook.agents.policy import BCPolicy, NetworkPolicy
+from jaxcook.env import Overcooked, make_params
 from jaxcook.env.layouts import layout_spec
 from jaxcook.io.checkpoints import read_metadata
 from jaxcook.zoo import PREFIX, ZOO_DIR, ZooAgent, ZooError, load
@@ -78,6 +84,71 @@ def replay_chunk(a: ZooAgent, b: ZooAgent, seed: int, chunk: int) -> np.ndarray:
     params = make_params(a.layout)
     key = jax.random.fold_in(pair_key(seed, a.name, b.name), chunk)
     return np.asarray(jit_play_both_seats(params, a.policy, a.params, b.policy, b.params, key, CHUNK))
+
+
+@dataclasses.dataclass(frozen=True)
+class EitherPolicy:
+    """A zoo agent of either kind as one policy, so one compiled game loop plays every pairing of a layout: both
+    the network and the BC model act each step, on the same key their own game loop would give them, and the
+    game's own kind is kept (params ``(network params, BC params, is_bc)``). Each reads its own observation of
+    the state, computed as the game loop computes it; so a game plays exactly as with the agent's own policy."""
+
+    network: NetworkPolicy
+    bc: BCPolicy
+    obs: None = None
+
+    def init_carry(self, batch: int):
+        return self.bc.init_carry(batch)
+
+    def act(self, params, obs, state, seat, carry, key, env_params):
+        net_params, bc_params, is_bc = params
+
+        def own(name):
+            both = jax.vmap(Overcooked(obs=name).observe, in_axes=(0, None))(state, env_params)
+            return jnp.take_along_axis(both, seat.reshape((-1, 1) + (1,) * (both.ndim - 2)), axis=1)[:, 0]
+
+        a_net, _ = self.network.act(net_params, own(self.network.obs), state, seat, (), key, env_params)
+        a_bc, carry = self.bc.act(bc_params, own(self.bc.obs), state, seat, carry, key, env_params)
+        return jnp.where(is_bc, a_bc, a_net), carry
+
+    def reset(self, carry, done):
+        return self.bc.reset(carry, done)
+
+
+@functools.partial(jax.jit, static_argnames=("policy", "num_games"))
+def _play_pairings(env_params, policy: EitherPolicy, params_a, params_b, keys, num_games: int):
+    return jax.vmap(lambda pa, pb, k: play_both_seats(env_params, policy, pa, policy, pb, k, num_games))(
+        params_a, params_b, keys)
+
+
+def replay_pairings(agents: dict[str, ZooAgent], pairings: list[tuple[str, str]], seed: int, chunk: int) -> np.ndarray:
+    """float32 [len(pairings), 2, CHUNK]: chunk ``chunk`` of each pairing ``(kind a, kind b)`` of one layout's
+    ``agents`` (kind -> agent), as :func:`replay_chunk` plays it, but every pairing in one call of one compiled
+    program (:class:`EitherPolicy`; one compile per layout shape, where :func:`replay_chunk` compiles one game loop
+    per combination of policy kinds). The layout needs a network agent and a BC agent."""
+    nets = [a for a in agents.values() if isinstance(a.policy, NetworkPolicy)]
+    bcs = [a for a in agents.values() if isinstance(a.policy, BCPolicy)]
+    if not nets or not bcs:
+        raise ZooError(f"replay_pairings needs a network agent and a BC agent, got {sorted(agents)}")
+    policy = EitherPolicy(nets[0].policy, bcs[0].policy)
+    for a in nets + bcs:
+        if a.policy != (policy.network if a in nets else policy.bc):
+            raise ZooError(f"{a.name}: its policy differs from {(nets if a in nets else bcs)[0].name}'s; "
+                           "replay it with replay_chunk")
+
+    def params(kind):
+        a = agents[kind]
+        is_bc = isinstance(a.policy, BCPolicy)
+        return (nets[0].params if is_bc else a.params, a.params if is_bc else bcs[0].params, jnp.asarray(is_bc))
+
+    def stack(trees):
+        return jax.tree.map(lambda *x: jnp.stack(x), *trees)
+
+    layout = next(iter(agents.values())).layout
+    keys = jnp.stack([jax.random.fold_in(pair_key(seed, agents[a].name, agents[b].name), chunk) for a, b in pairings])
+    out = _play_pairings(make_params(layout), policy, stack([params(a) for a, _ in pairings]),
+                         stack([params(b) for _, b in pairings]), keys, CHUNK)
+    return np.asarray(out)
 
 
 def score_pair(a: ZooAgent, b: ZooAgent, seed: int, chunks: int) -> np.ndarray:
@@ -143,7 +214,13 @@ def build_zoo(runs: str | Path, layouts=None, eval_games: int = 32, seed: int = 
             shutil.copyfile(ckpt, dest / "agent.ckpt")
         agents = {kind: load(f"{kind}/{layout}", root=root) for kind in src}
         t0 = time.time()
-        games = {(a, b): score_pair(agents[a], agents[b], seed, chunks) for a in agents for b in agents}
+        pairings = [(a, b) for a in agents for b in agents]
+        if any(isinstance(a.policy, BCPolicy) for a in agents.values()) and \
+                any(isinstance(a.policy, NetworkPolicy) for a in agents.values()):
+            per_chunk = [replay_pairings(agents, pairings, seed, c) for c in range(chunks)]  # one compiled program
+            games = {pair: np.stack([g[i] for g in per_chunk]) for i, pair in enumerate(pairings)}
+        else:
+            games = {(a, b): score_pair(agents[a], agents[b], seed, chunks) for a, b in pairings}
         log(f"[zoo] {layout}: {len(agents)} agents, {len(games)} pairings x {chunks * CHUNK} games per seat in "
             f"{time.time() - t0:.0f} s")
         for kind, agent in agents.items():
