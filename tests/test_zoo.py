@@ -98,3 +98,29 @@ def test_zoo_is_a_partner_spec_and_the_play_servers_default():
     specs = default_partners()
     assert specs[-2:] == ["scripted", "random"]
     assert specs[:-2] == [f"zoo:{n}" for n in AGENTS if n.startswith("fcp/")]
+
+
+def test_a_layouts_own_entropy_reaches_its_commands():
+    """counter_circuit's budget carries an entropy bonus: the scripts with layout budgets take it when the command
+    names none (a float flag), keep a given one, and the zoo's commands (train/fcp.py reads no budgets) pass it."""
+    import argparse
+
+    from jaxcook.rl.budgets import LAYOUT_BUDGETS
+    from jaxcook.rl.cli import add_ppo_args, config_from_args
+    from jaxcook.rl.ppo import PPOConfig
+    from jaxcook.zoo.recipe import fcp_command, ppo_bc_command
+
+    cc = LAYOUT_BUDGETS["counter_circuit"]
+    assert cc["ent_coef"] != PPOConfig.ent_coef
+    p = argparse.ArgumentParser()
+    add_ppo_args(p, warm_up=True, layout_budgets=True)
+    for name in ("counter_circuit", "random3"):
+        cfg = config_from_args(p.parse_args(["--layout", name]))
+        assert (cfg.ent_coef, cfg.total_env_steps, cfg.shaping_horizon) == (
+            cc["ent_coef"], cc["total_env_steps"], cc["shaping_horizon"])
+    assert config_from_args(p.parse_args(["--layout", "counter_circuit", "--ent-coef", "0.015"])).ent_coef == 0.015
+    assert config_from_args(p.parse_args(["--layout", "cramped_room"])).ent_coef == PPOConfig.ent_coef
+    r = RECIPES["counter_circuit"]
+    for cmd in (fcp_command(r, zoo.ZOO_DIR), ppo_bc_command(r, zoo.ZOO_DIR)):
+        assert float(cmd[cmd.index("--ent-coef") + 1]) == cc["ent_coef"]
+    assert "--ent-coef" not in fcp_command(RECIPES["cramped_room"], zoo.ZOO_DIR)

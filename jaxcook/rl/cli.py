@@ -72,7 +72,7 @@ def add_ppo_args(p: argparse.ArgumentParser, warm_up: bool = False, layout_budge
         default = f.default
         if layout_budgets and f.name in BUDGET_FIELDS:
             longer = ", ".join(f"{lay} {b[f.name]:,}" for lay, b in LAYOUT_BUDGETS.items() if f.name in b)
-            p.add_argument(flag, type=int, default=None,
+            p.add_argument(flag, type=_field_type(default), default=None,
                            help=f"(default: the layout's budget: {default:,}" + (f"; {longer}" if longer else "")
                            + ", jaxcook.rl.budgets)")
             continue

@@ -16,6 +16,7 @@ import sys
 from pathlib import Path
 
 from jaxcook.env.layouts import CLASSIC_LAYOUTS, canonical_name
+from jaxcook.rl.budgets import LAYOUT_BUDGETS
 
 #: the kinds of agent the zoo holds, and what each is
 KINDS = {
@@ -41,8 +42,8 @@ RECIPES: dict[str, LayoutRecipe] = {
     "cramped_room": LayoutRecipe("cramped_room", 5, 500_000, 3_000_000, 40, 500_000),
     "asymmetric_advantages": LayoutRecipe("asymmetric_advantages", 3, 1_000_000, 1_500_000, 36, 1_000_000),
     "coordination_ring": LayoutRecipe("coordination_ring", 3, 1_000_000, 1_500_000, 36, 1_000_000),
-    "forced_coordination": LayoutRecipe("forced_coordination", 3, 1_000_000, 1_500_000, 36, 1_000_000),
-    "counter_circuit": LayoutRecipe("counter_circuit", 3, 1_500_000, 1_500_000, 36, 1_500_000),
+    "forced_coordination": LayoutRecipe("forced_coordination", 3, 1_500_000, 1_500_000, 36, 1_500_000),
+    "counter_circuit": LayoutRecipe("counter_circuit", 3, 2_000_000, 1_500_000, 36, 2_000_000),
 }
 assert set(RECIPES) == {canonical_name(x) for x in CLASSIC_LAYOUTS}
 
@@ -51,15 +52,22 @@ def bc_command(runs: Path) -> list[str]:
     return ["train/bc.py", "--out", str(runs / "bc")]
 
 
+def _layout_flags(layout: str) -> list[str]:
+    """The layout's budget entries other than its steps (e.g. counter_circuit's entropy bonus), as flags:
+    ``train/fcp.py`` does not read the layout budgets, so the zoo's commands pass them."""
+    extra = {k: v for k, v in LAYOUT_BUDGETS.get(layout, {}).items() if k not in ("total_env_steps", "shaping_horizon")}
+    return [x for k, v in extra.items() for x in ("--" + k.replace("_", "-"), str(v))]
+
+
 def fcp_command(r: LayoutRecipe, runs: Path) -> list[str]:
     return ["train/fcp.py", "--layout", r.layout, "--seeds", str(r.sp_seeds), "--total-env-steps", str(r.sp_env_steps),
-            "--shaping-horizon", str(r.sp_env_steps), "--fcp-env-steps", str(r.fcp_env_steps),
+            "--shaping-horizon", str(r.sp_env_steps), *_layout_flags(r.layout), "--fcp-env-steps", str(r.fcp_env_steps),
             "--fcp-envs", str(r.fcp_envs), "--run-dir", str(runs / r.layout / "fcp")]
 
 
 def ppo_bc_command(r: LayoutRecipe, runs: Path) -> list[str]:
     return ["train/ppo_bc.py", "--layout", r.layout, "--seeds", "1", "--total-env-steps", str(r.ppo_bc_env_steps),
-            "--shaping-horizon", str(r.ppo_bc_env_steps), "--bc-root", str(runs / "bc"),
+            "--shaping-horizon", str(r.ppo_bc_env_steps), *_layout_flags(r.layout), "--bc-root", str(runs / "bc"),
             "--run-dir", str(runs / r.layout / "ppo_bc")]
 
 
