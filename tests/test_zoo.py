@@ -61,16 +61,16 @@ def test_each_cards_numbers_replay_from_its_checkpoint(layout):
 
 def test_one_program_plays_a_pairing_as_its_own_game_loop():
     """The shared program (EitherPolicy, all pairings in one call) plays a pairing as the pairing's own game loop
-    does (replay_chunk): the network agent with the BC agent in both seatings, and each with itself, on a chunk no
-    card test replays."""
-    agents = {k: zoo.load(f"{k}/cramped_room") for k in ("fcp", "h_proxy")}
-    got = replay_pairings(agents, [("fcp", "h_proxy"), ("fcp", "fcp"), ("h_proxy", "h_proxy")], 0, 3)
-    np.testing.assert_array_equal(got[0], replay_chunk(agents["fcp"], agents["h_proxy"], 0, 3))
-    card = agents["fcp"].card["scores"]["pairs"]
-    np.testing.assert_array_equal(got[1], np.asarray(card["fcp/cramped_room"]["games"][3]))
-    np.testing.assert_array_equal(got[2], np.asarray(agents["h_proxy"].card["scores"]["pairs"]["h_proxy/cramped_room"]
-                                                     ["games"][3]))
-    assert not np.array_equal(got[0], np.asarray(card["h_proxy/cramped_room"]["games"][0]))  # chunks differ
+    does (replay_chunk): the network agent with the BC agent in both seatings, on a chunk no card test replays
+    (chunk 3; the call has the card test's shapes, so it reuses that compile), and the cards' chunk 3 of the rest."""
+    agents = {n.split("/")[0]: zoo.load(n) for n in AGENTS if n.endswith("/cramped_room")}
+    pairings = [(a, b) for a in agents for b in agents]
+    got = dict(zip(pairings, replay_pairings(agents, pairings, 0, 3)))
+    np.testing.assert_array_equal(got[("fcp", "h_proxy")], replay_chunk(agents["fcp"], agents["h_proxy"], 0, 3))
+    for (a, b), g in got.items():
+        np.testing.assert_array_equal(g, np.asarray(agents[a].card["scores"]["pairs"][f"{b}/cramped_room"]["games"][3]))
+    assert not np.array_equal(got[("fcp", "h_proxy")],
+                              np.asarray(agents["fcp"].card["scores"]["pairs"]["h_proxy/cramped_room"]["games"][0]))
 
 
 def test_loading_and_refusals():
