@@ -124,3 +124,7 @@ def test_a_layouts_own_entropy_reaches_its_commands():
     for cmd in (fcp_command(r, zoo.ZOO_DIR), ppo_bc_command(r, zoo.ZOO_DIR)):
         assert float(cmd[cmd.index("--ent-coef") + 1]) == cc["ent_coef"]
     assert "--ent-coef" not in fcp_command(RECIPES["cramped_room"], zoo.ZOO_DIR)
+    for lay, recipe in RECIPES.items():  # the recipe repeats each layout's budget beyond its steps, exactly
+        flags = dict(zip(recipe.extra_flags[::2], recipe.extra_flags[1::2]))
+        own = {k: v for k, v in LAYOUT_BUDGETS.get(lay, {}).items() if k not in ("total_env_steps", "shaping_horizon")}
+        assert {k: float(v) for k, v in flags.items()} == {"--" + k.replace("_", "-"): v for k, v in own.items()}, lay

@@ -9,7 +9,7 @@ asymmetric_advantages 406.5 (480 / 260 / 479; earlier 453.0 at 5M), coordination
 over the run: the entry below. counter_circuit: 0.0 on all 3 seeds at 500k (earlier 100.0 at 4M, entropy 0.02).
 Its seeds that fail pot onions, pick up soups and drop them on a counter for the shaped rewards and never find
 the serving window (2M env steps, the shaped reward over the run, entropy 0.01: 2 of 3 seeds at 0 after 960k);
-entropy 0.03 finds it sooner and on more seeds (2026-12-23; docs/ecosystem.md#the-zoo-jaxcookzoo): its entry.
+entropy 0.03 finds it sooner and on more seeds (2026-12-23; docs/ecosystem.md, "counter_circuit's budget"): its entry.
 """
 
 from __future__ import annotations

@@ -16,7 +16,6 @@ import sys
 from pathlib import Path
 
 from jaxcook.env.layouts import CLASSIC_LAYOUTS, canonical_name
-from jaxcook.rl.budgets import LAYOUT_BUDGETS
 
 #: the kinds of agent the zoo holds, and what each is
 KINDS = {
@@ -36,6 +35,9 @@ class LayoutRecipe:
     fcp_env_steps: int
     fcp_envs: int  # a multiple of the population (sp_seeds x 4 checkpoints)
     ppo_bc_env_steps: int
+    # PPO flags beyond the steps, the layout's own (jaxcook.rl.budgets.LAYOUT_BUDGETS, which train/fcp.py does not
+    # read; the zoo sits below rl, so they are repeated here and the suite checks they agree)
+    extra_flags: tuple[str, ...] = ()
 
 
 RECIPES: dict[str, LayoutRecipe] = {
@@ -43,7 +45,8 @@ RECIPES: dict[str, LayoutRecipe] = {
     "asymmetric_advantages": LayoutRecipe("asymmetric_advantages", 3, 1_000_000, 1_500_000, 36, 1_000_000),
     "coordination_ring": LayoutRecipe("coordination_ring", 3, 1_000_000, 1_500_000, 36, 1_000_000),
     "forced_coordination": LayoutRecipe("forced_coordination", 3, 1_500_000, 1_500_000, 36, 1_500_000),
-    "counter_circuit": LayoutRecipe("counter_circuit", 3, 2_000_000, 1_500_000, 36, 2_000_000),
+    "counter_circuit": LayoutRecipe("counter_circuit", 3, 2_000_000, 1_500_000, 36, 2_000_000,
+                                    ("--ent-coef", "0.03")),
 }
 assert set(RECIPES) == {canonical_name(x) for x in CLASSIC_LAYOUTS}
 
@@ -52,22 +55,15 @@ def bc_command(runs: Path) -> list[str]:
     return ["train/bc.py", "--out", str(runs / "bc")]
 
 
-def _layout_flags(layout: str) -> list[str]:
-    """The layout's budget entries other than its steps (e.g. counter_circuit's entropy bonus), as flags:
-    ``train/fcp.py`` does not read the layout budgets, so the zoo's commands pass them."""
-    extra = {k: v for k, v in LAYOUT_BUDGETS.get(layout, {}).items() if k not in ("total_env_steps", "shaping_horizon")}
-    return [x for k, v in extra.items() for x in ("--" + k.replace("_", "-"), str(v))]
-
-
 def fcp_command(r: LayoutRecipe, runs: Path) -> list[str]:
     return ["train/fcp.py", "--layout", r.layout, "--seeds", str(r.sp_seeds), "--total-env-steps", str(r.sp_env_steps),
-            "--shaping-horizon", str(r.sp_env_steps), *_layout_flags(r.layout), "--fcp-env-steps", str(r.fcp_env_steps),
+            "--shaping-horizon", str(r.sp_env_steps), *r.extra_flags, "--fcp-env-steps", str(r.fcp_env_steps),
             "--fcp-envs", str(r.fcp_envs), "--run-dir", str(runs / r.layout / "fcp")]
 
 
 def ppo_bc_command(r: LayoutRecipe, runs: Path) -> list[str]:
     return ["train/ppo_bc.py", "--layout", r.layout, "--seeds", "1", "--total-env-steps", str(r.ppo_bc_env_steps),
-            "--shaping-horizon", str(r.ppo_bc_env_steps), *_layout_flags(r.layout), "--bc-root", str(runs / "bc"),
+            "--shaping-horizon", str(r.ppo_bc_env_steps), *r.extra_flags, "--bc-root", str(runs / "bc"),
             "--run-dir", str(runs / r.layout / "ppo_bc")]
 
 
