@@ -14,7 +14,7 @@ from jaxcook import zoo
 from jaxcook.agents.policy import BCPolicy, NetworkPolicy
 from jaxcook.io.checkpoints import read_metadata
 from jaxcook.web.partners import PartnerError, default_partners, load_partner
-from jaxcook.zoo.build import CHUNK, replay_chunk
+from jaxcook.zoo.build import CHUNK, replay_chunk, replay_pairings
 from jaxcook.zoo.recipe import KINDS, RECIPES
 
 AGENTS = zoo.list_agents()
@@ -44,17 +44,33 @@ def test_the_zoo_ships_agents_with_cards():
 @pytest.mark.slow
 @pytest.mark.parametrize("layout", LAYOUTS)
 def test_each_cards_numbers_replay_from_its_checkpoint(layout):
-    """Chunk 0 (8 games in each seat) of each agent's self-play games, and of the FCP agent's with H_proxy, replayed
-    from the shipped checkpoints: the returns the card lists, game for game (three compiled game loops a layout:
-    network + network, BC + BC, network + BC)."""
+    """Chunk 0 (8 games in each seat) of every pairing on each card of the layout (each agent with itself, with
+    H_proxy and with every other zoo agent of the layout), replayed from the shipped checkpoints: the returns the
+    card lists, game for game. All of a layout's pairings are one call of one compiled program (a compile per
+    layout shape), not a game loop per combination of policy kinds."""
     agents = {n.split("/")[0]: zoo.load(n) for n in AGENTS if n.endswith("/" + layout)}
-    for kind, agent in agents.items():
-        pairs = agent.card["scores"]["pairs"]
-        partners = [kind] + (["h_proxy"] if kind == "fcp" and "h_proxy" in agents else [])
-        for other in partners:
-            got = replay_chunk(agent, agents[other], agent.card["scores"]["seed"], 0)
-            np.testing.assert_array_equal(got, np.asarray(pairs[f"{other}/{layout}"]["games"][0]),
-                                          err_msg=f"{kind} with {other} on {layout}")
+    pairings = [(a, b) for a in agents for b in agents]
+    seed = agents["fcp"].card["scores"]["seed"]
+    assert all(a.card["scores"]["seed"] == seed for a in agents.values())
+    got = replay_pairings(agents, pairings, seed, 0)
+    assert got.shape == (len(pairings), 2, CHUNK)
+    for (kind, other), g in zip(pairings, got):
+        card = agents[kind].card["scores"]["pairs"][f"{other}/{layout}"]
+        np.testing.assert_array_equal(g, np.asarray(card["games"][0]), err_msg=f"{kind} with {other} on {layout}")
+
+
+def test_one_program_plays_a_pairing_as_its_own_game_loop():
+    """The shared program (EitherPolicy, all pairings in one call) plays a pairing as the pairing's own game loop
+    does (replay_chunk): the network agent with the BC agent in both seatings, on a chunk no card test replays
+    (chunk 3; the call has the card test's shapes, so it reuses that compile), and the cards' chunk 3 of the rest."""
+    agents = {n.split("/")[0]: zoo.load(n) for n in AGENTS if n.endswith("/cramped_room")}
+    pairings = [(a, b) for a in agents for b in agents]
+    got = dict(zip(pairings, replay_pairings(agents, pairings, 0, 3)))
+    np.testing.assert_array_equal(got[("fcp", "h_proxy")], replay_chunk(agents["fcp"], agents["h_proxy"], 0, 3))
+    for (a, b), g in got.items():
+        np.testing.assert_array_equal(g, np.asarray(agents[a].card["scores"]["pairs"][f"{b}/cramped_room"]["games"][3]))
+    assert not np.array_equal(got[("fcp", "h_proxy")],
+                              np.asarray(agents["fcp"].card["scores"]["pairs"]["h_proxy/cramped_room"]["games"][0]))
 
 
 def test_loading_and_refusals():
@@ -82,3 +98,33 @@ def test_zoo_is_a_partner_spec_and_the_play_servers_default():
     specs = default_partners()
     assert specs[-2:] == ["scripted", "random"]
     assert specs[:-2] == [f"zoo:{n}" for n in AGENTS if n.startswith("fcp/")]
+
+
+def test_a_layouts_own_entropy_reaches_its_commands():
+    """counter_circuit's budget carries an entropy bonus: the scripts with layout budgets take it when the command
+    names none (a float flag), keep a given one, and the zoo's commands (train/fcp.py reads no budgets) pass it."""
+    import argparse
+
+    from jaxcook.rl.budgets import LAYOUT_BUDGETS
+    from jaxcook.rl.cli import add_ppo_args, config_from_args
+    from jaxcook.rl.ppo import PPOConfig
+    from jaxcook.zoo.recipe import fcp_command, ppo_bc_command
+
+    cc = LAYOUT_BUDGETS["counter_circuit"]
+    assert cc["ent_coef"] != PPOConfig.ent_coef
+    p = argparse.ArgumentParser()
+    add_ppo_args(p, warm_up=True, layout_budgets=True)
+    for name in ("counter_circuit", "random3"):
+        cfg = config_from_args(p.parse_args(["--layout", name]))
+        assert (cfg.ent_coef, cfg.total_env_steps, cfg.shaping_horizon) == (
+            cc["ent_coef"], cc["total_env_steps"], cc["shaping_horizon"])
+    assert config_from_args(p.parse_args(["--layout", "counter_circuit", "--ent-coef", "0.015"])).ent_coef == 0.015
+    assert config_from_args(p.parse_args(["--layout", "cramped_room"])).ent_coef == PPOConfig.ent_coef
+    r = RECIPES["counter_circuit"]
+    for cmd in (fcp_command(r, zoo.ZOO_DIR), ppo_bc_command(r, zoo.ZOO_DIR)):
+        assert float(cmd[cmd.index("--ent-coef") + 1]) == cc["ent_coef"]
+    assert "--ent-coef" not in fcp_command(RECIPES["cramped_room"], zoo.ZOO_DIR)
+    for lay, recipe in RECIPES.items():  # the recipe repeats each layout's budget beyond its steps, exactly
+        flags = dict(zip(recipe.extra_flags[::2], recipe.extra_flags[1::2]))
+        own = {k: v for k, v in LAYOUT_BUDGETS.get(lay, {}).items() if k not in ("total_env_steps", "shaping_horizon")}
+        assert {k: float(v) for k, v in flags.items()} == {"--" + k.replace("_", "-"): v for k, v in own.items()}, lay
