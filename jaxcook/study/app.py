@@ -107,41 +107,33 @@ async def public(request: Request) -> Response:
     return JSONResponse(_flow(request).study.public())
 
 
-async def decline(request: Request) -> Response:
-    body = await _body_of(request)
-    if isinstance(body, Response):
-        return body
+async def _answer(call) -> Response:
+    """The flow's answer to a participant's request as JSON, or its refusal (``call``: an awaitable)."""
     try:
-        return JSONResponse(await _flow(request).decline(body))
+        return JSONResponse(await call)
     except StudyRequestError as e:
         return _refused(e)
+
+
+async def decline(request: Request) -> Response:
+    body = await _body_of(request)
+    return body if isinstance(body, Response) else await _answer(_flow(request).decline(body))
 
 
 async def consent(request: Request) -> Response:
     body = await _body_of(request)
-    if isinstance(body, Response):
-        return body
-    try:
-        return JSONResponse(await _flow(request).consent(body))
-    except StudyRequestError as e:
-        return _refused(e)
+    return body if isinstance(body, Response) else await _answer(_flow(request).consent(body))
 
 
 async def state(request: Request) -> Response:
-    try:
-        return JSONResponse(await _flow(request).state(bearer_token(request)))
-    except StudyRequestError as e:
-        return _refused(e)
+    return await _answer(_flow(request).state(bearer_token(request)))
 
 
 async def act(request: Request) -> Response:
     body = await _body_of(request)
     if isinstance(body, Response):
         return body
-    try:
-        return JSONResponse(await _flow(request).act(bearer_token(request), request.path_params["action"], body))
-    except StudyRequestError as e:
-        return _refused(e)
+    return await _answer(_flow(request).act(bearer_token(request), request.path_params["action"], body))
 
 
 async def admin_page(request: Request) -> Response:
