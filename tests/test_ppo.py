@@ -196,7 +196,7 @@ def test_split_chunk_trains_as_the_fused_chunk_program(tiny_run):
 
     from jaxcook.rl import runs
     from jaxcook.rl.ppo import make_trainer
-    from jaxcook.rl.sharding import replicated_sharding, shard_train_state
+    from jaxcook.rl.sharding import shard_train_state
 
     cfg = dataclasses.replace(tiny_run[0], checkpoint_fractions=(2 / 60, 1.0))
     init_v, _, _, cached, _ = runs._programs(tiny_run[0], None, 8, True)  # the fixture's compiled programs
@@ -204,7 +204,7 @@ def test_split_chunk_trains_as_the_fused_chunk_program(tiny_run):
     split = copy.copy(cached)
     split.checkpoint_updates = cfg.checkpoint_updates
     assert cfg.checkpoint_updates == (1, 59)
-    fused = runs._seed_chunk(make_trainer(cfg).train_chunk, replicated_sharding())
+    fused = jax.jit(jax.vmap(make_trainer(cfg).train_chunk, in_axes=(0, None, None)), static_argnums=1)
     ts0, _ = shard_train_state(init_v(jnp.stack([jax.random.PRNGKey(7), jax.random.PRNGKey(8)])), 2, cfg.num_envs)
     (ta, ma, ca), (tb, mb, cb) = fused(ts0, 4, None), split(ts0, 4, None)
     for name in ("episode_return", "episodes", "sparse_per_game", "env_steps"):

@@ -49,8 +49,7 @@ def compile_run_ahead(chunk_v, state_shapes, partner_params=None, after: Sequenc
     :class:`~jaxcook.rl.chunks.SplitChunk`'s two programs in two lanes, at the shapes of the (seed-stacked) state
     and placed as the run places it, and ``after`` (e.g.
     the checkpoint evaluation, first needed a quarter into the run) behind the rollout, the longest compile, so
-    that it does not hold up the first update; a fused chunk (several devices) compiles at its first call, its
-    chunk size and placement known only then."""
-    split = hasattr(chunk_v, "compile_jobs")
-    rollout, epochs = chunk_v.compile_jobs(state_shapes, partner_params) if split else ([], [])
+    that it does not hold up the first update. ``chunk_v`` None (a run over several devices, whose driver is made
+    once the state is placed): only ``after``; the chunk compiles at its first call."""
+    rollout, epochs = chunk_v.compile_jobs(state_shapes, partner_params) if chunk_v is not None else ([], [])
     return compile_ahead([*rollout, *after], epochs)

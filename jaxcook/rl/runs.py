@@ -23,7 +23,7 @@ from jaxcook.agents.rundir import RunDir
 from jaxcook.env import EnvSpec
 from jaxcook.env.types import EVENT_TYPES
 from jaxcook.io.checkpoints import CheckpointError, load_checkpoint, read_metadata, save_checkpoint
-from jaxcook.rl.chunks import SplitChunk, chunk_driver, seed_chunk
+from jaxcook.rl.chunks import SplitChunk, chunk_driver
 from jaxcook.rl.compile_ahead import compile_ahead, compile_run_ahead
 from jaxcook.rl.distributed import LocalCoordinator, to_host
 from jaxcook.rl.distributed import coordinator as default_coordinator
@@ -192,20 +192,20 @@ def even_chunk(num_updates: int, chunk_updates: int) -> int:
 
 
 def _build_programs(config: PPOConfig, partner: PartnerSpec | None, eval_games: int, one_device: bool):
-    """The run's jitted programs: (vmapped init, chunk, network, vmapped chunk, self-play evaluation).
-    ``one_device``: the vmapped chunk is a :class:`SplitChunk` whose outputs come out committed to the one
-    device's mesh, as :func:`~jaxcook.rl.sharding.shard_train_state` put the state in (so the next chunk does not
-    compile again); otherwise the fused chunk program (runs over several devices place their own)."""
+    """The run's jitted programs: (vmapped init, trainer, network, chunk driver, self-play evaluation).
+    ``one_device``: the chunk driver's outputs come out committed to the one device's mesh, as
+    :func:`~jaxcook.rl.sharding.shard_train_state` put the state in (so the next chunk does not compile again);
+    otherwise nothing is pinned (a run over several devices makes its own driver from the trainer once it has
+    placed the state: :meth:`Run.start`)."""
     trainer = make_trainer(config, partner)
-    init, chunk, network = trainer.init, trainer.train_chunk, trainer.network
-    chunk_v = chunk_driver(trainer, config, one_device, replicated_sharding() if one_device else None)
+    init, network = trainer.init, trainer.network
+    chunk_v = chunk_driver(trainer, config, replicated_sharding() if one_device else None)
     env, env_params = config.env_spec.env(), config.env_spec.params()
     eval_fn = jax.jit(jax.vmap(lambda p, k: play_games(env, env_params, network, p, network, p, k, eval_games, 0,
                                                        horizon=config.horizon)))
-    return jax.jit(jax.vmap(init), compiler_options=program_options("init")), chunk, network, chunk_v, eval_fn
+    return jax.jit(jax.vmap(init), compiler_options=program_options("init")), trainer, network, chunk_v, eval_fn
 
 
-_seed_chunk = seed_chunk  # the fused chunk program, by its earlier name
 __all__ = ["RunError", "RunResult", "SplitChunk", "compile_ahead", "compile_run_ahead", "even_chunk", "load_population",
            "seed_keys", "train_curve", "train_population"]
 
@@ -354,14 +354,15 @@ class Run:
         params, or the saved state of a resume), and place the state on the devices."""
         config, seeds, finished = self.config, self.seeds, self.finished
         self.one_device = self.shard and not finished and jax.device_count() == 1  # shard_train_state's "none"
-        init_v, chunk, self.network, chunk_plain, self.eval_fn = _programs(config, self.partner, self.eval_games,
-                                                                           self.one_device)
+        init_v, trainer, self.network, chunk_plain, self.eval_fn = _programs(config, self.partner, self.eval_games,
+                                                                             self.one_device)
         init_keys = seed_keys(seeds)
         self.eval_keys = seed_keys([1000 + s for s in seeds]) if self.partner is None else None
         if not finished and self.coord.processes == 1:  # the update and evaluation compile while init compiles, runs
             shapes = jax.eval_shape(init_v, init_keys)
             evaluation = [(self.eval_fn, shapes.params, self.eval_keys)] if self.partner is None else []
-            self.ahead = compile_run_ahead(chunk_plain, shapes, self.partner_params, evaluation)
+            several = self.shard and not self.one_device  # its driver is made once the state is placed
+            self.ahead = compile_run_ahead(None if several else chunk_plain, shapes, self.partner_params, evaluation)
         ts = init_v(init_keys)
         if self.init_params is not None:  # a fine-tune: the learners start from these params (Adam's state: zeros)
             ts = _warm_start(ts, self.init_params, len(seeds))
@@ -373,7 +374,7 @@ class Run:
                 over = f" ({self.coord.processes} processes)" if self.coord.processes > 1 else ""
                 self.log(f"sharding over {jax.device_count()} devices{over} by {how}")
         placed = jax.tree.map(lambda x: x.sharding, ts) if self.shard and not finished else None
-        self.chunk = chunk_plain if placed is None or self.one_device else seed_chunk(chunk, placed)
+        self.chunk = chunk_plain if placed is None or self.one_device else chunk_driver(trainer, config, placed)
         self.ts = ts
 
     def _resume(self, ts) -> tuple:
