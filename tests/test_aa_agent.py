@@ -156,6 +156,33 @@ def test_study_plays_entries_of_one_policy_together_as_each_pair_alone():
     assert res["table"]["a"]["g1"]["games"] == 2 * 3 * 2 * 2 and res["table"]["b"]["g2"]["games"] == 1 * 1 * 2 * 2
 
 
+def test_partner_weights_play_groups_of_one_policy_together_as_each_group_alone():
+    """The oracle's weights (partner_weights): groups of one policy play in one program, each group's partners
+    with the keys they get alone, so every group's weights equal those of a call with that group only."""
+    from jaxcook.agents.policy import RandomPolicy
+    from jaxcook.evaluation.aa_study import partner_weights
+
+    env_params = EnvSpec("cramped_room", cook_time=3).params()
+    # single-member groups: the calls alone share one program per policy (what the test pays is compiles); the
+    # STAY-heavy partner's weights differ from the others'
+    stay, move = [0.0, 0, 0, 0, 3.0, 0], [1.0, 1, 1, 1, 0, 1]
+    groups = {"g1": (_Biased(), jnp.asarray([move])), "r": (RandomPolicy(), ()),
+              "g2": (_Biased(), jnp.asarray([stay]))}
+    archetypes = np.asarray([[0.1, 0.2, 0.3, 0.4], [0.9, 0.1, 0.5, 0.2], [0.3, 0.8, 0.1, 0.6]])
+    run = lambda g, key: partner_weights(env_params, _Biased(), jnp.zeros((6,)), g, archetypes, key, games=2,
+                                         horizon=60, stays=[5.0, 30.0, 55.0])
+    together = run(groups, jax.random.PRNGKey(3))
+    assert list(together) == ["g1", "r", "g2"]
+    key = jax.random.PRNGKey(3)
+    for name, group in groups.items():
+        alone = run({name: group}, key)
+        np.testing.assert_array_equal(together[name], alone[name], err_msg=name)
+        assert together[name].shape == (1, 3)
+        np.testing.assert_allclose(together[name].sum(axis=1), 1.0, rtol=1e-6)
+        key, _ = jax.random.split(key)
+    assert not np.allclose(together["g2"][0], together["g1"][0])
+
+
 @dataclasses.dataclass(frozen=True)
 class _Biased:
     """Samples each step from softmax(params): both a member's params and its key show in its games."""

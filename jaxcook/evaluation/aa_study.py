@@ -161,18 +161,25 @@ def partner_weights(env_params, generalist, generalist_params, partner_groups: d
     points = np.asarray(archetypes, np.float32)
     if stays is not None:
         points = np.concatenate([points, np.asarray(stays, np.float32)[:, None]], axis=1)
-    out = {}
-    for name, (policy, params) in partner_groups.items():
+    keys = {}
+    for name, (_, params) in partner_groups.items():  # one key per group, as a call per group would split it
         key, k = jax.random.split(key)
+        keys[name] = _pair_keys(k, 1, _size(params))
+    out = {}
+    # groups of one policy play in one compiled program (each member with the key it would have alone)
+    for policy, params, spans in _blocks(partner_groups):
         pp = params if jax.tree.leaves(params) else None
-        counts, stay = _partner_counts(env_params, generalist, gp, policy, pp, _pair_keys(k, 1, _size(params)),
-                                       games=games, horizon=horizon)
-        feats = study_features(np.asarray(counts)[0].astype(np.float32))  # [P, 2, games, 4]
-        if stays is not None:
-            feats = np.concatenate([feats, np.asarray(stay)[0, ..., None].astype(np.float32)], axis=-1)
-        w = np.asarray(simplex_lstsq(feats, points), np.float64)  # [P, 2, games, K]
-        out[name] = w.mean(axis=(1, 2))
-    return out
+        block_keys = jnp.concatenate([keys[name] for name, _, _ in spans], axis=1)
+        counts, stay = _partner_counts(env_params, generalist, gp, policy, pp, block_keys, games=games,
+                                       horizon=horizon)
+        counts, stay = np.asarray(counts)[0], np.asarray(stay)[0]  # [P, 2, games, E], [P, 2, games]
+        for name, p0, p1 in spans:
+            feats = study_features(counts[p0:p1].astype(np.float32))  # [P, 2, games, 4]
+            if stays is not None:
+                feats = np.concatenate([feats, stay[p0:p1, ..., None].astype(np.float32)], axis=-1)
+            w = np.asarray(simplex_lstsq(feats, points), np.float64)  # [P, 2, games, K]
+            out[name] = w.mean(axis=(1, 2))
+    return {name: out[name] for name in partner_groups}
 
 
 def diagnose(res: dict, weights: dict, models: list[str], aa_agents: list[str]) -> dict:
