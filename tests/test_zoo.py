@@ -9,6 +9,7 @@ import json
 
 import numpy as np
 import pytest
+from script_helpers import load_script
 
 from jaxcook import zoo
 from jaxcook.agents.policy import BCPolicy, NetworkPolicy
@@ -100,9 +101,9 @@ def test_zoo_is_a_partner_spec_and_the_play_servers_default():
     assert specs[:-2] == [f"zoo:{n}" for n in AGENTS if n.startswith("fcp/")]
 
 
-def test_a_layouts_own_entropy_reaches_its_commands():
+def test_a_layouts_own_entropy_reaches_its_commands(capsys):
     """counter_circuit's budget carries an entropy bonus: the scripts with layout budgets take it when the command
-    names none (a float flag), keep a given one, and the zoo's commands (train/fcp.py reads no budgets) pass it."""
+    names none (a float flag), keep a given one, and the zoo's commands pass it (explicit in every card)."""
     import argparse
 
     from jaxcook.rl.budgets import LAYOUT_BUDGETS
@@ -124,6 +125,9 @@ def test_a_layouts_own_entropy_reaches_its_commands():
     for cmd in (fcp_command(r, zoo.ZOO_DIR), ppo_bc_command(r, zoo.ZOO_DIR)):
         assert float(cmd[cmd.index("--ent-coef") + 1]) == cc["ent_coef"]
     assert "--ent-coef" not in fcp_command(RECIPES["cramped_room"], zoo.ZOO_DIR)
+    with pytest.raises(SystemExit):  # train/fcp.py takes the layout's budget too (stage 1; stage 2 inherits it)
+        load_script("train/fcp.py").main(["--help"])
+    assert "(default: the layout's budget: 0.01; counter_circuit 0.03" in " ".join(capsys.readouterr().out.split())
     for lay, recipe in RECIPES.items():  # the recipe repeats each layout's budget beyond its steps, exactly
         flags = dict(zip(recipe.extra_flags[::2], recipe.extra_flags[1::2]))
         own = {k: v for k, v in LAYOUT_BUDGETS.get(lay, {}).items() if k not in ("total_env_steps", "shaping_horizon")}

@@ -10,7 +10,11 @@ cramped_room this lifts the FCP agent with held-out partners from 138 to 195, ab
 ``--fcp-self-play-mix 0,0`` is FCP as Strouse et al. train it, with the population only).
 
     python train/fcp.py --seeds 5                     # cramped_room, runs/fcp_cramped_room
-    python train/fcp.py --seeds 5 --layout counter_circuit --total-env-steps 4000000
+    python train/fcp.py --seeds 3 --layout counter_circuit --fcp-warm-start   # the layout's budget (jaxcook.rl.budgets)
+
+Stage 1's budget (``--total-env-steps``, ``--shaping-horizon``, ``--ent-coef``), when not given, is the layout's
+(:mod:`jaxcook.rl.budgets`: the trainer's defaults on cramped_room); stage 2 inherits the shaping horizon and
+entropy bonus, its steps set by ``--fcp-env-steps``.
 
 Over several processes or hosts (jax.distributed): the same command on each, with ``--coordinator HOST0:PORT
 --num-processes N --process-id I`` (or one ``srun`` task per host under SLURM); see docs/trainer.md.
@@ -38,10 +42,13 @@ def main(argv=None):
     p.add_argument("--fcp-self-play-mix", type=steps_pair, default=None,
                    help="stage 2 only: START,END env steps over which the chance that an episode's partner is the "
                         "learner itself falls from 1 to 0 (default: 0,FCP_ENV_STEPS; 0,0 = the population only)")
+    p.add_argument("--fcp-warm-start", action="store_true",
+                   help="stage 2 starts from the population's best final checkpoint instead of a fresh init (for "
+                        "layouts where an FCP agent from scratch finds no delivery: counter_circuit)")
     p.add_argument("--eval-games", type=positive_int, default=32,
                    help="games per kept checkpoint in self-play, and per partner with the FCP agent (half in each "
                         "seat) (default: %(default)s)")
-    add_ppo_args(p)
+    add_ppo_args(p, layout_budgets=True)
     add_run_args(p)
     args = p.parse_args(argv)
     sp = config_from_args(args)
@@ -53,7 +60,8 @@ def main(argv=None):
     distributed.agree(distributed.settings(args, skip=("run_dir",)), "the command's arguments")
     run_dir = Path(args.run_dir or f"runs/fcp_{sp.layout}")
     stage1, stage2 = run_fcp(sp, fcp, args.seeds, run_dir, chunk_updates=args.chunk_updates,
-                             max_updates=args.stop_after_updates, eval_games=args.eval_games)
+                             max_updates=args.stop_after_updates, eval_games=args.eval_games,
+                             warm_start=args.fcp_warm_start)
     if stage2 is None or not stage2.finished:  # --stop-after-updates: where each stage stands
         print_summary(stage1, run_dir / "stage1", "FCP stage 1")
         if stage2 is not None:

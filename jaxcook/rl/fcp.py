@@ -33,11 +33,22 @@ def population_params(result: RunResult):
     return stack([result.checkpoints[k] for k in keys]), keys
 
 
+def best_member(stage1: RunResult) -> tuple[int, int]:
+    """The (seed, checkpoint) of the population's best self-play evaluation among the final checkpoints (ties: the
+    lowest seed)."""
+    last = max(k for _, k in stage1.checkpoints)
+    finals = sorted((s, k) for s, k in stage1.checkpoints if k == last)
+    return max(finals, key=lambda sk: (stage1.evaluations.get(sk, float("-inf")), -sk[0]))
+
+
 def run_fcp(sp_config: PPOConfig, fcp_config: PPOConfig, seeds: int, run_dir: str | Path, *, fcp_seed: int = 0,
             chunk_updates: int = 25, log=print, max_updates: int | None = None,
-            eval_games: int = 32) -> tuple[RunResult, RunResult | None]:
+            eval_games: int = 32, warm_start: bool = False) -> tuple[RunResult, RunResult | None]:
     """Both stages; with ``max_updates`` (updates in this call, over both stages) stage 2 is ``None`` when the
-    budget ends first (the runs are saved: the same call continues them)."""
+    budget ends first (the runs are saved: the same call continues them). ``warm_start``: the FCP agent starts
+    from the population's best final checkpoint (:func:`best_member`; its optimiser afresh) instead of a fresh
+    init, for layouts where a learner from scratch seldom finds the first delivery among weak partners (the
+    checkpoint is part of stage 2's identity: a resume with another start is refused)."""
     run_dir = Path(run_dir)
     log = log if is_lead() else (lambda _: None)
     log(f"== stage 1: {seeds} self-play seeds x {len(sp_config.checkpoint_fractions)} checkpoints -> {run_dir}/stage1")
@@ -50,10 +61,17 @@ def run_fcp(sp_config: PPOConfig, fcp_config: PPOConfig, seeds: int, run_dir: st
     pop, keys = population_params(stage1)
     log(f"== stage 2: the FCP agent against {len(keys)} frozen partners -> {run_dir}/stage2")
     partner = PartnerSpec.of_network(stage1.network, sp_config.obs, len(keys))
+    init = {}
+    if warm_start:
+        seed, k = best_member(stage1)
+        path = stage1.checkpoint_paths[(seed, k)]
+        log(f"stage 2 starts from {path.name} (self-play {stage1.evaluations.get((seed, k), float('nan')):.1f})")
+        init = {"init_params": jax.tree.map(lambda x: jnp.asarray(x)[None], stage1.checkpoints[(seed, k)]),
+                "init_info": {"path": path.name, "seed": seed, "checkpoint": k}}
     stage2 = train_population(fcp_config, [fcp_seed], run_dir / "stage2", partner=partner, partner_params=pop,
                               chunk_updates=chunk_updates, allow_finished=True, log=log,
                               title="FCP stage 2: agent vs population", kind="fcp", max_updates=left,
-                              eval_games=eval_games)
+                              eval_games=eval_games, **init)
     return stage1, stage2
 
 

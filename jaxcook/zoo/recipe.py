@@ -35,9 +35,10 @@ class LayoutRecipe:
     fcp_env_steps: int
     fcp_envs: int  # a multiple of the population (sp_seeds x 4 checkpoints)
     ppo_bc_env_steps: int
-    # PPO flags beyond the steps, the layout's own (jaxcook.rl.budgets.LAYOUT_BUDGETS, which train/fcp.py does not
-    # read; the zoo sits below rl, so they are repeated here and the suite checks they agree)
+    # PPO flags beyond the steps, the layout's own (jaxcook.rl.budgets.LAYOUT_BUDGETS; the zoo sits below rl, so
+    # they are repeated here, explicit in every command and card, and the suite checks they agree)
     extra_flags: tuple[str, ...] = ()
+    fcp_flags: tuple[str, ...] = ()  # train/fcp.py's own, beyond extra_flags
 
 
 RECIPES: dict[str, LayoutRecipe] = {
@@ -46,7 +47,7 @@ RECIPES: dict[str, LayoutRecipe] = {
     "coordination_ring": LayoutRecipe("coordination_ring", 3, 1_000_000, 1_500_000, 36, 1_000_000),
     "forced_coordination": LayoutRecipe("forced_coordination", 3, 1_500_000, 1_500_000, 36, 1_500_000),
     "counter_circuit": LayoutRecipe("counter_circuit", 3, 2_000_000, 1_500_000, 36, 2_000_000,
-                                    ("--ent-coef", "0.03")),
+                                    ("--ent-coef", "0.03"), ("--fcp-warm-start",)),
 }
 assert set(RECIPES) == {canonical_name(x) for x in CLASSIC_LAYOUTS}
 
@@ -57,8 +58,9 @@ def bc_command(runs: Path) -> list[str]:
 
 def fcp_command(r: LayoutRecipe, runs: Path) -> list[str]:
     return ["train/fcp.py", "--layout", r.layout, "--seeds", str(r.sp_seeds), "--total-env-steps", str(r.sp_env_steps),
-            "--shaping-horizon", str(r.sp_env_steps), *r.extra_flags, "--fcp-env-steps", str(r.fcp_env_steps),
-            "--fcp-envs", str(r.fcp_envs), "--run-dir", str(runs / r.layout / "fcp")]
+            "--shaping-horizon", str(r.sp_env_steps), *r.extra_flags, *r.fcp_flags,
+            "--fcp-env-steps", str(r.fcp_env_steps), "--fcp-envs", str(r.fcp_envs),
+            "--run-dir", str(runs / r.layout / "fcp")]
 
 
 def ppo_bc_command(r: LayoutRecipe, runs: Path) -> list[str]:
