@@ -42,10 +42,12 @@ ROOT = Path(__file__).resolve().parents[1]
 
 # The longest files first (pytest-xdist hands out whole files, in this order with --no-loadscope-reorder): the
 # longest-first rule keeps a long file from starting last on one worker while the other sits idle. Seconds per
-# file as measured on 2 cores (2026-12-20); the rest follow in collection order.
-LONGEST_FIRST = ("test_chains.py", "test_zoo.py", "test_ppo.py", "test_bc.py", "test_distributed.py",
-                 "test_study_process.py", "test_aa_agent.py", "test_study_browser.py", "test_batched.py",
-                 "test_sharding.py", "test_env_api.py", "test_study_flow.py")
+# file as measured on 2 cores (2026-12-23: 257 s for the chains, then 116 s down to ~25 s); the rest follow in
+# collection order.
+LONGEST_FIRST = ("test_chains.py", "test_ppo.py", "test_zoo.py", "test_study_browser.py", "test_bc.py",
+                 "test_study_flow.py", "test_aa_agent.py", "test_batched.py", "test_distributed.py",
+                 "test_web_browser.py", "test_archetypes.py", "test_study_process.py", "test_run_phases.py",
+                 "test_sharding.py", "test_web_app.py", "test_env_spec.py", "test_env_api.py")
 
 
 def pytest_collection_modifyitems(config, items):
