@@ -41,7 +41,7 @@ except ImportError:  # pragma: no cover
     uvloop = None
 
 from jaxcook.agents.networks import make_network
-from jaxcook.env import Overcooked, make_params
+from jaxcook.env.spec import EnvSpec
 from jaxcook.io.checkpoints import save_checkpoint
 from jaxcook.io.cli import positive_float, positive_int, run_script
 
@@ -52,7 +52,8 @@ RESULTS = ROOT / "benchmarks" / "results" / "play_server.json"
 def _untrained_partner(root: Path, kind: str) -> str:
     """A PPO checkpoint (or an AA agent of 4 of them) of the default training size, untrained."""
     obs = "featurized96"
-    dim = int(Overcooked(obs=obs).reset(jax.random.PRNGKey(0), make_params("cramped_room"))[0].shape[-1])
+    spec = EnvSpec("cramped_room", obs=obs)
+    dim = int(spec.env().reset(jax.random.PRNGKey(0), spec.params())[0].shape[-1])
     net = make_network("mlp", hidden=(128, 128))
 
     def ckpt(path: Path, seed: int) -> Path:
