@@ -55,6 +55,12 @@ def main(argv=None):
                         "(mix, weights squared) and the paper's rule (sample) by default; also ema, hysteresis")
     p.add_argument("--games", type=positive_int, default=20,
                    help="games per (agent, partner, seat) (default: %(default)s)")
+    p.add_argument("--weight-games", type=positive_int, default=16,
+                   help="games per partner and seat with the generalist behind the oracle's partner weights "
+                        "(default: %(default)s)")
+    p.add_argument("--near-games", type=positive_int, default=20,
+                   help="self-play games per held-out checkpoint for the partners nearest each archetype "
+                        "(default: %(default)s)")
     p.add_argument("--seed", type=nonnegative_int, default=0)
     p.add_argument("--out", default="results/aa_study")
     a = p.parse_args(argv)
@@ -94,7 +100,7 @@ def main(argv=None):
     names, held, hmeta = _net_entry(a.heldout, final_only=False)
     groups["held-out seeds"] = held
     # the held-out checkpoints nearest each archetype, by their own self-play features
-    table = play_table(env_params, held[0], held[1], names, jax.random.PRNGKey(a.seed + 1), games=20)
+    table = play_table(env_params, held[0], held[1], names, jax.random.PRNGKey(a.seed + 1), games=a.near_games)
     k_pop = len(coop["archetypes"]) - (coop.get("human_archetype") is not None)
     near, _ = closest_members(table, coop["features"], np.asarray(coop["archetypes"])[:k_pop])
     groups["near archetypes"] = (held[0], jax.tree.map(lambda x: x[np.asarray(near)], held[1]))
@@ -113,7 +119,7 @@ def main(argv=None):
             gen, gen_params = agents["PPO_SP"]
         weights = partner_weights(env_params, gen, jax.tree.map(lambda x: x[0], gen_params), groups,
                                   np.asarray(coop["archetypes"]), jax.random.PRNGKey(a.seed + 2),
-                                  stays=coop.get("archetype_stays"))
+                                  games=a.weight_games, stays=coop.get("archetype_stays"))
         aa_names = [n for n in agents if n.startswith("AA (")]
         res["diagnosis"] = diagnose(res, weights, models, aa_names)
         res["partner_weights"] = {g: w.tolist() for g, w in weights.items()}

@@ -39,7 +39,7 @@ TINY = {  # appended to every command of that script
     "train/bc.py": ["--epochs", "1", "--eval-games", "1"],
     "train/bc_styles.py": ["--epochs", "1", "--no-loo"],
     "eval/crossplay.py": ["--games", "1"],
-    "eval/aa_study.py": ["--games", "1", "--rules", "mix"],
+    "eval/aa_study.py": ["--games", "1", "--rules", "mix", "--weight-games", "2", "--near-games", "2"],
     "eval/aa_study_sets.py": [],
     "eval/styles_study.py": ["--games", "1"],
     "cluster/playdata.py": ["--games", "2"],
