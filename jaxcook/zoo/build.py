@@ -160,8 +160,9 @@ def score_pair(a: ZooAgent, b: ZooAgent, seed: int, chunks: int) -> np.ndarray:
 def _commit() -> str:
     try:
         head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True, check=True)
-        dirty = subprocess.run(["git", "status", "--porcelain", "--", "jaxcook", "train"], cwd=ROOT,
-                               capture_output=True, text=True).stdout.strip()
+        # the code that trains and scores, not the zoo's own files (which this build is writing)
+        dirty = subprocess.run(["git", "status", "--porcelain", "--", "jaxcook", "train", ":!jaxcook/zoo/agents"],
+                               cwd=ROOT, capture_output=True, text=True).stdout.strip()
         return head.stdout.strip() + ("+uncommitted changes" if dirty else "")
     except (OSError, subprocess.CalledProcessError):
         return "unknown (not a git checkout)"
