@@ -2,6 +2,7 @@
 
     python benchmarks/study_check.py styles            # docs/styles_study.md's commands, in runs/study_check/styles
     python benchmarks/study_check.py human_data        # docs/human_data.md's: the 2019 comparison and the BC seeds
+    python benchmarks/study_check.py aa                # docs/aa_study.md's first block: the main job to the two sets
     python benchmarks/study_check.py styles --fresh results/styles_study/cramped_room/styles_study.json  # compare only
 
 Each command of the page's ``## Commands`` blocks (every value of a ``for`` loop) runs as written, in a scratch
@@ -34,6 +35,9 @@ STUDIES = {
                                          "benchmarks/results/human_proxy.json", "human_proxy"),
                                         ("results/bc_seeds/bc_seeds.json", "benchmarks/results/bc_seeds.json",
                                          "bc_seeds")]),
+    # the page's first block (its second adds the style-pool agent, trained by the style study): the AA agents and
+    # their baselines, pooled over the two sets
+    "aa": ("aa_study.md", 1, [("results/aa_study_sets/sets.json", "benchmarks/results/aa_study_sets.json", "aa_sets")]),
 }
 
 

@@ -35,13 +35,13 @@ def test_page_commands_reads_the_first_blocks_of_the_commands_section(tmp_path):
         page_commands(tmp_path / "q.md")
 
 
-@pytest.mark.parametrize("study", ["styles", "human_data"])
+@pytest.mark.parametrize("study", ["styles", "human_data", "aa"])
 def test_the_studies_chains_end_with_their_evaluation_and_scripts_exist(study):
     page, blocks, _ = load_script("benchmarks/study_check.py").STUDIES[study]
     argvs = [a for line in page_commands(REPO / "docs" / page, blocks) for a in expand(line)]
     for argv in argvs:
         assert (REPO / argv[1]).exists(), argv
-    last = {"styles": "eval/styles_study.py", "human_data": "eval/bc_seeds.py"}[study]
+    last = {"styles": "eval/styles_study.py", "human_data": "eval/bc_seeds.py", "aa": "eval/aa_study_sets.py"}[study]
     assert argvs[-1][1] == last
 
 
@@ -71,6 +71,14 @@ def test_numbers_of_each_results_kind():
     assert numbers("human_proxy", hp) == {"cramped_room | SP+SP": (220.7, 3.0)}
     bs = {"cramped_room": {"summary": {"BC+H_proxy idx0": [103.4, 2.5, 98.6, 110.8]}}, "provenance": {}}
     assert numbers("bc_seeds", bs) == {"cramped_room | BC+H_proxy idx0": (103.4, 2.5)}
+    cell = lambda m, lo, hi: {"mean": m, "lo": lo, "hi": hi, "n": 60}
+    aa = {"unseen vs FCP": {"baseline": "FCP", "pooled": {
+        "AA (mix)": {"score": cell(209.9, 205.98, 213.82), "vs_baseline": cell(1.6, -0.36, 3.56)},
+        "PPO_SP": {"score": cell(117.4, 110.5, 124.2), "vs_baseline": cell(-90.8, -100.0, -81.6)},
+        "FCP": {"score": cell(208.2, 204.28, 212.12), "vs_baseline": cell(0.0, 0.0, 0.0)}}}, "provenance": {}}
+    got = numbers("aa_sets", aa)
+    assert set(got) == {"unseen vs FCP | AA (mix)", "unseen vs FCP | AA (mix) - FCP", "unseen vs FCP | FCP"}
+    assert got["unseen vs FCP | AA (mix) - FCP"] == pytest.approx((1.6, 1.0)) and got["unseen vs FCP | FCP"][1] == 2.0
     with pytest.raises(ValueError, match="unknown results kind"):
         numbers("nope", {})
 

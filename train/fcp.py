@@ -5,9 +5,9 @@ written to RUN_DIR/report.md): each kept checkpoint's self-play evaluation, the 
 stage's wall time, where the curves are.
 
 Stage 2 starts in self-play and meets the population more and more: the chance that an episode's partner is the
-learner itself falls linearly from 1 to 0 over stage 2 (default ``--fcp-self-play-mix 0,FCP_ENV_STEPS``, which lifted the FCP agent
-with held-out partners above every self-play agent on cramped_room: docs/trainer.md; ``--fcp-self-play-mix 0,0``
-is FCP as Strouse et al. train it, with the population only).
+learner itself falls linearly from 1 to 0 over stage 2 (default ``--fcp-self-play-mix 0,FCP_ENV_STEPS``, which
+lifted the FCP agent with held-out partners above every self-play agent on cramped_room: docs/trainer.md;
+``--fcp-self-play-mix 0,0`` is FCP as Strouse et al. train it, with the population only).
 
     python train/fcp.py --seeds 5                     # cramped_room, runs/fcp_cramped_room
     python train/fcp.py --seeds 3 --layout counter_circuit --fcp-warm-start   # the layout's budget (jaxcook.rl.budgets)

@@ -65,7 +65,9 @@ def expand(line: str) -> list[list[str]]:
 def numbers(kind: str, results: Mapping) -> dict[str, tuple[float, float]]:
     """``{name: (mean, se)}`` of a results JSON: ``styles`` (eval/styles_study.py: each run's training return and
     score with each partner), ``human_proxy`` (eval/human_proxy.py: each layout's pairings), ``bc_seeds``
-    (eval/bc_seeds.py: each layout's BC rows, mean over BC seeds)."""
+    (eval/bc_seeds.py: each layout's BC rows, mean over BC seeds), ``aa_sets`` (eval/aa_study_sets.py: per
+    comparison, pooled over the sets, each AA agent's score and its difference from the baseline, and the
+    baseline's score; the standard error from the 95% interval, half its width / 1.96)."""
     out = {}
     if kind == "styles":
         for run, row in results["results"].items():
@@ -82,8 +84,19 @@ def numbers(kind: str, results: Mapping) -> dict[str, tuple[float, float]]:
                 continue
             for row, (m, se, *_) in r["summary"].items():
                 out[f"{lay} | {row}"] = (float(m), float(se))
+    elif kind == "aa_sets":
+        se = lambda c: (float(c["hi"]) - float(c["lo"])) / (2 * 1.96)
+        for comp, v in results.items():
+            if comp == "provenance":
+                continue
+            pooled, base = v["pooled"], v["baseline"]
+            for agent, cell in pooled.items():
+                if agent.startswith("AA ("):
+                    out[f"{comp} | {agent}"] = (float(cell["score"]["mean"]), se(cell["score"]))
+                    out[f"{comp} | {agent} - {base}"] = (float(cell["vs_baseline"]["mean"]), se(cell["vs_baseline"]))
+            out[f"{comp} | {base}"] = (float(pooled[base]["score"]["mean"]), se(pooled[base]["score"]))
     else:
-        raise ValueError(f"unknown results kind {kind!r}; use styles, human_proxy or bc_seeds")
+        raise ValueError(f"unknown results kind {kind!r}; use styles, human_proxy, bc_seeds or aa_sets")
     return out
 
 
