@@ -78,7 +78,8 @@ def test_numbers_of_each_results_kind():
         "FCP": {"score": cell(208.2, 204.28, 212.12), "vs_baseline": cell(0.0, 0.0, 0.0)}}}, "provenance": {}}
     got = numbers("aa_sets", aa)
     assert set(got) == {"unseen vs FCP | AA (mix)", "unseen vs FCP | AA (mix) - FCP", "unseen vs FCP | FCP"}
-    assert got["unseen vs FCP | AA (mix) - FCP"] == pytest.approx((1.6, 1.0)) and got["unseen vs FCP | FCP"][1] == 2.0
+    assert got["unseen vs FCP | AA (mix) - FCP"] == pytest.approx((1.6, 1.0))
+    assert got["unseen vs FCP | FCP"] == pytest.approx((208.2, 2.0))
     with pytest.raises(ValueError, match="unknown results kind"):
         numbers("nope", {})
 
