@@ -88,7 +88,11 @@ async def _body_of(request: Request):
         return error_response(f"the body is not JSON ({e})", 400)
 
 
-def _completed_only(request: Request) -> bool | Response:
+def _export_request(request: Request) -> bool | Response:
+    """An admin export's ``completed_only`` (``?completed_only=0|1``), or the refusal: not the admin (403), or
+    another value (400)."""
+    if not _admin(request):
+        return error_response("admin only", 403)
     v = request.query_params.get("completed_only", "0")
     if v not in ("0", "1"):
         return error_response(f"completed_only: 0 or 1, got {v[:20]!r}", 400)
@@ -153,9 +157,7 @@ async def progress(request: Request) -> Response:
 
 
 async def games_csv(request: Request) -> Response:
-    if not _admin(request):
-        return error_response("admin only", 403)
-    only = _completed_only(request)
+    only = _export_request(request)
     if isinstance(only, Response):
         return only
     flow = _flow(request)
@@ -192,9 +194,7 @@ def _trials_pickle(db: Path, study: Study, only: bool) -> bytes:
 
 
 async def human_data(request: Request) -> Response:
-    if not _admin(request):
-        return error_response("admin only", 403)
-    only = _completed_only(request)
+    only = _export_request(request)
     if isinstance(only, Response):
         return only
     flow = _flow(request)
