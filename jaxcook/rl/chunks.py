@@ -110,9 +110,3 @@ class SplitChunk:
                  "mask": np.broadcast_to(np.isin(np.arange(c), list(kept)), (seeds, c)),
                  "update": np.broadcast_to(np.asarray(self.checkpoint_updates, np.int32), (seeds, c))}
         return ts, metrics, ckpts
-
-
-def chunk_driver(trainer, config: PPOConfig, placed=None) -> SplitChunk:
-    """The run's chunk driver, on one device or several: a :class:`SplitChunk` keeping the state at ``placed`` (see
-    there)."""
-    return SplitChunk(trainer, config, placed)

@@ -23,7 +23,7 @@ from jaxcook.agents.rundir import RunDir
 from jaxcook.env import EnvSpec
 from jaxcook.env.types import EVENT_TYPES
 from jaxcook.io.checkpoints import CheckpointError, load_checkpoint, read_metadata, save_checkpoint
-from jaxcook.rl.chunks import SplitChunk, chunk_driver
+from jaxcook.rl.chunks import SplitChunk
 from jaxcook.rl.compile_ahead import compile_ahead, compile_run_ahead
 from jaxcook.rl.distributed import LocalCoordinator, to_host
 from jaxcook.rl.distributed import coordinator as default_coordinator
@@ -199,7 +199,7 @@ def _build_programs(config: PPOConfig, partner: PartnerSpec | None, eval_games: 
     placed the state: :meth:`Run.start`)."""
     trainer = make_trainer(config, partner)
     init, network = trainer.init, trainer.network
-    chunk_v = chunk_driver(trainer, config, replicated_sharding() if one_device else None)
+    chunk_v = SplitChunk(trainer, config, replicated_sharding() if one_device else None)
     env, env_params = config.env_spec.env(), config.env_spec.params()
     eval_fn = jax.jit(jax.vmap(lambda p, k: play_games(env, env_params, network, p, network, p, k, eval_games, 0,
                                                        horizon=config.horizon)))
@@ -374,7 +374,7 @@ class Run:
                 over = f" ({self.coord.processes} processes)" if self.coord.processes > 1 else ""
                 self.log(f"sharding over {jax.device_count()} devices{over} by {how}")
         placed = jax.tree.map(lambda x: x.sharding, ts) if self.shard and not finished else None
-        self.chunk = chunk_plain if placed is None or self.one_device else chunk_driver(trainer, config, placed)
+        self.chunk = chunk_plain if placed is None or self.one_device else SplitChunk(trainer, config, placed)
         self.ts = ts
 
     def _resume(self, ts) -> tuple:
