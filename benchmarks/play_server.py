@@ -146,6 +146,7 @@ async def level(url: str, admin: dict, n: int, window: float, pid: int, log) -> 
                "batch_capacity": loop["capacity"], "step_ms_p50": round(loop["step_ms_p50"], 3),
                "commit_ms_p50": round(loop["commit_ms_p50"], 3), "send_ms_p50": round(loop["send_ms_p50"], 3),
                "tick_ms_p50": round(loop["tick_ms_p50"], 3), "tick_ms_p99": round(loop["tick_ms_p99"], 3),
+               "tick_ms_max": round(loop["tick_ms_max"], 3),
                "step_ms_p99": round(loop["step_ms_p99"], 3), "commit_ms_p99": round(loop["commit_ms_p99"], 3),
                "gc": s["gc"],
                "server_cpu_cores": round(cpu / elapsed, 3),
@@ -159,7 +160,8 @@ async def level(url: str, admin: dict, n: int, window: float, pid: int, log) -> 
             f"  missed {row['missed_ticks']}  server CPU {row['server_cpu_cores']:.2f} cores "
             f"({row['server_cpu_ms_per_game_per_s']:.2f} ms/s per game)  {row['messages_per_s']:8.0f} msg/s  "
             f"step {row['step_ms_p50']:.2f} ms  commit {row['commit_ms_p50']:.2f} ms  send {row['send_ms_p50']:.2f} ms"
-            f"  tick p50/p99 {row['tick_ms_p50']:.1f}/{row['tick_ms_p99']:.1f} ms  gc {s['gc']}")
+            f"  tick p50/p99/max {row['tick_ms_p50']:.1f}/{row['tick_ms_p99']:.1f}/{row['tick_ms_max']:.1f} ms"
+            f"  gc {s['gc']}")
         await asyncio.sleep(2.0)  # the ended games leave the batch
         return row
 

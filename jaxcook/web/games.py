@@ -269,7 +269,7 @@ class TickEngine:
         first = self.layouts[0]
         state = _stack([self.start_state(first)] * capacity)
         row = self.params_row(first, "2019", 20, 400)
-        params = jax.tree.map(lambda x: jnp.broadcast_to(x, (capacity,) + x.shape).copy(), row)
+        params = jax.device_put(jax.tree.map(lambda x: np.broadcast_to(x, (capacity,) + np.shape(x)).copy(), row))
         carries = tuple(p.policy.init_carry(capacity) for p in self.partners)
         return state, params, carries
 
@@ -317,12 +317,20 @@ class Arena:
 
     # ----------------------------------------------------------------------------------- slot storage
     def _alloc(self, capacity: int) -> None:
+        """Resize to ``capacity`` slots, keeping the first ``min(old, new)``. On the host, in numpy: an eager
+        jax op here would compile for each pair of sizes on the event loop (0.5-1 s measured when a batch of
+        1,000 games grew, every game's tick late), and the engine has warmed only the tick for each size."""
         state, params, carries = self.engine.empty_batch(capacity)
         n = min(self.capacity, capacity)
         if self.capacity:
-            state = jax.tree.map(lambda new, old: np.concatenate([old[:n], new[n:]]), state, self.state)
-            params = jax.tree.map(lambda new, old: jnp.concatenate([old[:n], new[n:]]), params, self.params)
-            carries = jax.tree.map(lambda new, old: jnp.concatenate([old[:n], new[n:]]), carries, self.carries)
+            def keep(new, old):
+                out = np.array(new)
+                out[:n] = np.asarray(old)[:n]
+                return out
+
+            state = jax.tree.map(keep, state, self.state)
+            params = jax.device_put(jax.tree.map(keep, params, self.params))
+            carries = jax.device_put(jax.tree.map(keep, carries, self.carries))
         self.state, self.params, self.carries = state, params, carries
 
         def grow(old, fill, shape=(), dtype=None):

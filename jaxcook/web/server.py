@@ -695,6 +695,7 @@ class PlayServer:
                 "send_ms_p50": float(np.median(tm[:, 3]) * 1e3) if tm.size else None,
                 "tick_ms_p50": float(np.median(tm[:, 4]) * 1e3) if tm.size else None,
                 "tick_ms_p99": float(np.percentile(tm[:, 4], 99) * 1e3) if tm.size else None,
+                "tick_ms_max": float(tm[:, 4].max() * 1e3) if tm.size else None,
                 "step_ms_p99": float(np.percentile(tm[:, 1], 99) * 1e3) if tm.size else None,
                 "commit_ms_p99": float(np.percentile(tm[:, 2], 99) * 1e3) if tm.size else None}
         out["gc"] = self.collector.stats()
