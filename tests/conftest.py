@@ -15,10 +15,12 @@ import pytest
 
 # tests run on CPU; keep XLA from grabbing every core's worth of threads per test process, and compile for the
 # suite's programs, which are tiny and compile-bound: the older loop emitters and LLVM's lowest optimisation
-# level compile a PPO chunk about 2x faster (16.5 -> 8.5 s here); what the tests assert does not depend on it
-# (the same XLA graph and numerics; only the machine code is less optimised). Timings belong in benchmarks/.
+# level compile a PPO chunk about 2x faster (16.5 -> 8.5 s here), and without LLVM's expensive passes the zoo's
+# replays take 7% less time; what the tests assert does not depend on it (the same XLA graph; only the machine
+# code is less optimised, and every exact comparison is between two programs compiled alike or against
+# recorded integers). Timings belong in benchmarks/.
 os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false --xla_cpu_use_fusion_emitters=false "
-                                   "--xla_backend_optimization_level=0")
+                                   "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true")
 jax.config.update("jax_platform_name", "cpu")
 # One persistent compilation cache for the run (a fresh directory, removed at exit; set before anything
 # compiles): a program compiled again, as every train_population, evaluation or `jax.jit(lambda ...)` around the

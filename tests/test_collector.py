@@ -47,9 +47,15 @@ def pacer_run():
         assert gc.get_threshold() == before and gc.get_freeze_count() == 0  # handed back as it was
 
 
-def test_live_pass_freezes_without_walking_the_old_generation(pacer_run):
+def test_live_passes_freeze_without_walking_the_old_generation_and_the_full_pass_comes_when_idle_or_past_the_guard(
+        pacer_run):
+    """One pacer (each start and full pass walks the whole test process: a few seconds here)."""
     make, generations = pacer_run
     pacer = make()
+    pacer.full_gc_s = 3600.0
+    pacer.after_tick(idle=True)  # the first period has not passed: nothing
+    assert pacer.stats()["passes"] == 0
+    pacer.full_gc_s = 1e-9
     holder, ref = held_cycle()
     frozen = gc.get_freeze_count()
     generations.clear()
@@ -64,31 +70,20 @@ def test_live_pass_freezes_without_walking_the_old_generation(pacer_run):
     pacer.after_tick(idle=True)  # nothing live: everything unfrozen and collected
     assert 2 in generations and ref() is None
     assert pacer.full_passes == 1 and pacer.stats()["full_passes"] == 1 and pacer.stats()["passes"] == 3
-    pacer.reset()
-    assert pacer.stats()["passes"] == pacer.stats()["full_passes"] == 0
-
-
-def test_never_idle_server_gets_a_full_pass_past_the_guard(pacer_run):
-    make, generations = pacer_run
-    pacer = make(max_frozen_growth=50)
+    # a server that is never idle: the guard's full pass once the frozen objects grew past it
+    pacer.max_frozen_growth = 50
     holder, ref = held_cycle()
     keep = [Node() for _ in range(100)]  # more than the guard's growth, frozen by the next live pass
     pacer.after_tick(idle=False)
-    assert pacer.full_passes == 0
+    assert pacer.full_passes == 1
     del holder
     pacer.after_tick(idle=False)  # 100+ objects frozen since the last full pass: the guard's full pass
-    assert pacer.full_passes == 1 and ref() is None
+    assert pacer.full_passes == 2 and ref() is None
     pacer.after_tick(idle=False)  # the growth is counted from that pass again
-    assert pacer.full_passes == 1
+    assert pacer.full_passes == 2
     del keep
-
-
-def test_passes_are_paced(pacer_run):
-    make, generations = pacer_run
-    pacer = make()
-    pacer.full_gc_s = 3600.0
-    pacer.after_tick(idle=True)  # the first period has not passed
-    assert pacer.full_passes == 0
+    pacer.reset()
+    assert pacer.stats()["passes"] == pacer.stats()["full_passes"] == 0
 
 
 def test_bad_guard_is_refused():

@@ -37,7 +37,8 @@ ARGS = ["--layout", "\n".join(TINY), "--obs", "featurized62", "--num-envs", "8",
         "--eval-games", "2"]
 # compile-light XLA (a tiny program compiled 3x faster; every run here uses the same flags, so the same numbers)
 ENV = dict(os.environ, JAX_PLATFORMS="cpu", PYTHONUNBUFFERED="1", XLA_FLAGS=" ".join((
-    "--xla_cpu_multi_thread_eigen=false", "--xla_backend_optimization_level=0", "--xla_cpu_use_fusion_emitters=false")))
+    "--xla_cpu_multi_thread_eigen=false", "--xla_backend_optimization_level=0", "--xla_cpu_use_fusion_emitters=false",
+    "--xla_llvm_disable_expensive_passes=true")))
 
 
 @dataclass
