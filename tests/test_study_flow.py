@@ -5,6 +5,7 @@ its exports behind the token, and no participant reaching another's data."""
 
 from __future__ import annotations
 
+import asyncio
 import csv
 import io
 import json
@@ -181,13 +182,23 @@ def test_an_interrupted_game_is_played_again_then_skipped(tmp_path):
         assert db_rows(db, "SELECT status, end_reason FROM games")[0] == ("aborted", "disconnected")
 
 
-def test_skip_policy_goes_on_after_one_interruption(tmp_path):
+def test_skip_policy_goes_on_after_one_interruption(tmp_path, monkeypatch):
+    """The interruption's mark and the move past the game are seen together: with a slow database (the move's
+    write 0.5 s after the mark) a poll in between waits for the move instead of showing the mark alone."""
     with study_client(tmp_path, steps=400, grace=1.0, interrupted="skip") as c:
         p = Person(c)
         _to_first_game(p)
+        advance = c.flow._advance
+
+        async def slow_advance(participant, stage):
+            await asyncio.sleep(0.5)
+            await advance(participant, stage)
+
+        monkeypatch.setattr(c.flow, "_advance", slow_advance)
         stage = p.state["stage"]
         p.play("game", until="state")
-        assert p.wait_moved()["stage"] == stage + 2
+        st = p.wait_moved()
+        assert st["stage"] == stage + 2 and st["interrupted"] == 0  # the next stage's count
 
 
 def test_a_restarted_server_resumes_every_participant(tmp_path):

@@ -256,7 +256,8 @@ class StudyFlow(Extension):
     async def state(self, token: str | None) -> dict:
         p = self.participant(token)
         await self._touch(p)
-        return self.view(p)
+        async with p.lock:  # a game's end being settled (its mark, then the move) is seen whole, never halfway
+            return self.view(p)
 
     async def act(self, token: str | None, action: str, body: dict) -> dict:
         """``action`` ("next", "practice", "game", "answers") on the stage ``body["stage"]`` names."""
