@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from script_helpers import fails
 
 from jaxcook.io.checkpoints import load_checkpoint, read_metadata
 from jaxcook.rl import distributed
@@ -153,7 +154,7 @@ def assert_same_run(one: Path, two: Path) -> None:
 # ---- two processes
 
 
-def test_two_processes_train_like_one_stop_and_resume(tmp_path):
+def test_two_processes_train_like_one_stop_and_resume(tmp_path, capsys):
     """One process vs two (seeds sharded across the processes' devices): the two-process run stops after update 1
     (--stop-after-updates), a one-process resume of it is refused and changes nothing, then the two processes
     resume it to the end: the same numbers as the uninterrupted one-process run, written by process 0 alone."""
@@ -168,9 +169,10 @@ def test_two_processes_train_like_one_stop_and_resume(tmp_path):
     assert read_metadata(two / "train_state.ckpt")["processes"] == 2
     saved = snapshot(two)
 
-    (refused,) = launch([selfplay(two)], 60, tmp_path / "2")
-    assert refused.rc == 2 and "Traceback" not in refused.err, refused.err[-2000:]
-    assert "saved by a run over 2 process(es), at update 1/2; resume it over 2 (this is 1)" in refused.last_error
+    # a one-process resume is refused before anything runs: in this process (the same command line as a process
+    # would run; a process start is seconds of import here)
+    refused = fails("train/selfplay.py", [*ARGS, "--run-dir", str(two)], capsys)
+    assert "saved by a run over 2 process(es), at update 1/2; resume it over 2 (this is 1)" in refused
     assert snapshot(two) == saved
 
     d0, d1 = launch(pair(two, elsewhere), 180, tmp_path / "3", envs=[cache] * 2)
@@ -179,8 +181,7 @@ def test_two_processes_train_like_one_stop_and_resume(tmp_path):
     assert "| seed | 50% | 100% |" in d0.out and "learning_curve.png" in d0.out
     assert not elsewhere.exists()  # the run directory is process 0's; no shared filesystem needed
     assert_same_run(one, two)
-    print(f"one process {ref.seconds:.0f}s; two processes: stop {b0.seconds:.0f}s, refused resume "
-          f"{refused.seconds:.0f}s, resume {d0.seconds:.0f}s")
+    print(f"one process {ref.seconds:.0f}s; two processes: stop {b0.seconds:.0f}s, resume {d0.seconds:.0f}s")
 
 
 def test_a_bad_start_ends_every_process_with_one_line(tmp_path):

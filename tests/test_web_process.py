@@ -14,7 +14,7 @@ import sys
 import urllib.request
 from pathlib import Path
 
-import pytest
+from script_helpers import fails
 from test_web_helpers import free_port, wait_until
 from websockets.sync.client import connect
 
@@ -113,15 +113,16 @@ def test_a_server_killed_with_sigkill_keeps_every_committed_tick(tmp_path):
     assert status == "playing"  # it never got to end: the ticks are there all the same
 
 
-@pytest.mark.parametrize("args, message", [
-    (["--port", "eighty"], "argument --port: expected an integer >= 0, got 'eighty'"),
-    (["--partner", "runs/does/not/exist"], "--partner runs/does/not/exist: no such file or directory"),
-])
-def test_bad_arguments_end_with_one_line_and_status_2(args, message):
-    r = subprocess.run([sys.executable, str(SCRIPT), *args], cwd=ROOT, capture_output=True, text=True, timeout=120)
+def test_bad_arguments_end_with_one_line_and_status_2(capsys):
+    """A real process for a partner that is not there (the error found after the imports), the CLI edge in this
+    process for a malformed flag (the same one line)."""
+    r = subprocess.run([sys.executable, str(SCRIPT), "--partner", "runs/does/not/exist"], cwd=ROOT,
+                       capture_output=True, text=True, timeout=120)
     assert r.returncode == 2, r.stderr
-    assert message in r.stderr and "Traceback" not in r.stderr
+    assert "--partner runs/does/not/exist: no such file or directory" in r.stderr and "Traceback" not in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1, r.stderr
+    line = fails("eval/play_server.py", ["--port", "eighty"], capsys, one_line=True)
+    assert "argument --port: expected an integer >= 0, got 'eighty'" in line
 
 
 def test_the_server_binds_loopback_unless_told():
