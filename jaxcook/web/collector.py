@@ -62,7 +62,7 @@ class CollectorPacer:
         if idle or grown > self.max_frozen_growth:
             if not idle:
                 log.warning("full garbage collection while games are live: %d objects frozen since the last "
-                            "idle moment (max_frozen_growth %d)", grown, self.max_frozen_growth)
+                            "full pass (max_frozen_growth %d)", grown, self.max_frozen_growth)
             gc.unfreeze()
             gc.collect()
             gc.freeze()

@@ -265,12 +265,13 @@ class TickEngine:
         return None
 
     def empty_batch(self, capacity: int):
-        """(host state, device params, device carries) of ``capacity`` empty slots (the first layout's)."""
+        """(state, params, carries) of ``capacity`` empty slots (the first layout's), every leaf a fresh writable
+        numpy array: the arena keeps the state on the host and puts params and carries on the device itself."""
         first = self.layouts[0]
         state = _stack([self.start_state(first)] * capacity)
         row = self.params_row(first, "2019", 20, 400)
-        params = jax.device_put(jax.tree.map(lambda x: np.broadcast_to(x, (capacity,) + np.shape(x)).copy(), row))
-        carries = tuple(p.policy.init_carry(capacity) for p in self.partners)
+        params = jax.tree.map(lambda x: np.broadcast_to(x, (capacity,) + np.shape(x)).copy(), row)
+        carries = jax.tree.map(np.array, tuple(p.policy.init_carry(capacity) for p in self.partners))
         return state, params, carries
 
     def warm(self, capacity: int, log=None) -> float:
@@ -279,6 +280,7 @@ class TickEngine:
             return 0.0
         t0 = time.perf_counter()
         state, params, carries = self.empty_batch(capacity)
+        params, carries = jax.device_put((params, carries))
         z = np.zeros(capacity, np.int32)
         out = self.fn(state, np.full((capacity, 2), Action.STAY, np.int32), z - 1, z, params, self.partner_params,
                       carries, np.zeros(capacity, bool), np.zeros(capacity, bool), np.uint32(0), self.base_key)
@@ -323,15 +325,14 @@ class Arena:
         state, params, carries = self.engine.empty_batch(capacity)
         n = min(self.capacity, capacity)
         if self.capacity:
-            def keep(new, old):
-                out = np.array(new)
-                out[:n] = np.asarray(old)[:n]
-                return out
+            def keep(new, old):  # ``new`` is the fresh batch's own array: filled in place
+                new[:n] = np.asarray(old)[:n]
+                return new
 
-            state = jax.tree.map(keep, state, self.state)
-            params = jax.device_put(jax.tree.map(keep, params, self.params))
-            carries = jax.device_put(jax.tree.map(keep, carries, self.carries))
-        self.state, self.params, self.carries = state, params, carries
+            state, params, carries = jax.tree.map(keep, (state, params, carries),
+                                                  (self.state, self.params, self.carries))
+        self.state = state
+        self.params, self.carries = jax.device_put((params, carries))
 
         def grow(old, fill, shape=(), dtype=None):
             out = np.full((capacity,) + shape, fill, dtype or old.dtype)
