@@ -29,6 +29,7 @@ from jaxcook.web.export import game_ids, read_game, to_2019_frame, write_2019_pi
 from jaxcook.web.games import GameConfig
 from jaxcook.web.server import Connection, PlayServer
 from jaxcook.web.storage import open_readonly
+from jaxcook.web.transport import Outbox
 
 with warnings.catch_warnings():
     warnings.simplefilter("ignore")
@@ -422,7 +423,8 @@ def test_a_slow_client_only_skips_frames():
     never grows with states, so a tick never waits for it."""
 
     async def fill():
-        server = type("S", (), {"config": type("C", (), {"key_burst": 30.0})(), "messages_out": 0})()
+        server = type("S", (), {"config": type("C", (), {"key_burst": 30.0})(), "messages_out": 0,
+                                "outbox": Outbox()})()
         conn = Connection(None, server)
         for i in range(1000):
             conn.push(f"state {i}", state=True)

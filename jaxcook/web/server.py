@@ -10,8 +10,9 @@ last tick is committed).
 One :class:`TickLoop` per tick rate runs as a background task (started in the app's lifespan). Each tick:
 admit games whose countdown ended, take every seat's latest key (STAY if none), run the jitted tick for the
 whole batch off the event loop, then commit the tick to SQLite (one transaction for all games), then
-broadcast the new states. Nothing in a tick waits on a client: each connection has its own sender task and a
-queue in which a newer state replaces an unsent older one, so a slow browser only skips frames.
+broadcast the new states. Nothing in a tick waits on a client: each connection has a queue in which a newer
+state replaces an unsent older one, sent by the server's outbox a slice of connections at a time (a send that
+has to wait for its client finishes on its own), so a slow browser only skips frames.
 
 Everything that changes the batch (adding, pausing, removing games) happens on the event loop between jitted
 calls; the call itself gets copies of its inputs.
@@ -44,7 +45,7 @@ from jaxcook.web.messages import PlayRequest
 from jaxcook.web.partners import HUMAN, Partner
 from jaxcook.web.sessions import Lobby, Session, SessionTable
 from jaxcook.web.storage import Recorder
-from jaxcook.web.transport import LIVE, Connection, handle_websocket
+from jaxcook.web.transport import LIVE, Connection, Outbox, handle_websocket
 
 log = logging.getLogger("jaxcook.web")
 
@@ -374,6 +375,7 @@ class PlayServer:
         self.recovered: list[int] = []  # games a killed predecessor left live, marked aborted at start
         self.messages_in = 0
         self.messages_out = 0
+        self.outbox = Outbox()  # every connection's sends
         self.rejected: collections.Counter = collections.Counter()
         self.started = False
         self._warmer: concurrent.futures.Future | None = None
@@ -450,6 +452,7 @@ class PlayServer:
             self.recorder.close()
         self.executor.shutdown(wait=False)
         self.collector.stop()
+        self.outbox.stop()
 
     def maybe_full_gc(self) -> None:
         """After a tick: the collector's paced full pass (:class:`~jaxcook.web.collector.CollectorPacer`)."""

@@ -1,6 +1,7 @@
-"""The websocket transport: one :class:`Connection` per browser (its own sender task and a latest-wins queue,
-a key-rate token bucket), and the life of a socket (:func:`handle_websocket`: a hello with the session token,
-then keys until it closes), every message parsed at the edge (:mod:`jaxcook.web.messages`).
+"""The websocket transport: one :class:`Connection` per browser (a latest-wins queue, a key-rate token
+bucket), one :class:`Outbox` that sends every connection's queue, and the life of a socket
+(:func:`handle_websocket`: a hello with the session token, then keys until it closes), every message parsed at
+the edge (:mod:`jaxcook.web.messages`).
 
 ``server`` below is the :class:`~jaxcook.web.server.PlayServer` the socket came to: its sessions, its games
 (:meth:`~jaxcook.web.server.PlayServer.attach` / ``detach`` seat and unseat a connection), its counters.
@@ -13,6 +14,7 @@ import collections
 import json
 import logging
 import time
+import types
 
 from jaxcook.web.messages import Hello, Key, MessageError, Ping, parse_client_message
 
@@ -25,9 +27,66 @@ HELLO_TIMEOUT_S = 10.0
 MAX_QUEUED = 256
 
 
+class Outbox:
+    """Every connection's unsent messages, sent by one task in slices of :attr:`SLICE` connections with a
+    yield to the event loop between slices: 1,000 games' states after a tick are 1,000 socket writes, and a tick
+    due meanwhile (or a key that arrives) waits for one slice, not for all of them.
+
+    A send that would wait (the client reads slowly and its socket's buffer is full) finishes in a task of that
+    connection's own, so nobody else's messages wait for it. One task and one wake-up for all the connections,
+    where a task per connection cost a task switch per message (a quarter of the send path at 1,000 games)."""
+
+    #: connections flushed between two yields to the event loop (about 2 ms of writes on a quiet core)
+    SLICE = 32
+
+    def __init__(self):
+        self.dirty: dict[Connection, None] = {}  # an ordered set: the connections with something queued
+        self.wake = asyncio.Event()
+        self.task: asyncio.Task | None = None
+
+    def mark(self, conn: Connection) -> None:
+        self.dirty[conn] = None
+        if self.task is None:
+            self.task = asyncio.ensure_future(self._run())
+        self.wake.set()
+
+    async def _run(self) -> None:
+        while True:
+            await self.wake.wait()
+            self.wake.clear()
+            while self.dirty:
+                conns = list(self.dirty)
+                self.dirty.clear()
+                for i in range(0, len(conns), self.SLICE):
+                    for conn in conns[i:i + self.SLICE]:
+                        try:
+                            conn.flush()
+                        except Exception:  # a bug in one connection's send must not stop everyone's
+                            log.exception("sending to a connection failed")
+                            conn.closed = True
+                    await asyncio.sleep(0)
+
+    def stop(self) -> None:
+        if self.task is not None:
+            self.task.cancel()
+            self.task = None
+
+
+@types.coroutine
+def _resume(coro, waiting):
+    """Await the rest of ``coro``, a coroutine stepped once by hand that suspended on ``waiting`` (what
+    Python 3.12's eager tasks do: run a coroutine synchronously until it first has to wait)."""
+    try:
+        yield waiting
+    except BaseException:  # cancelled while it waited (the connection closed)
+        coro.close()
+        raise
+    return (yield from coro)
+
+
 class Connection:
-    """One websocket: its own sender task (a slow client never holds up a tick), a key-rate token bucket,
-    and counts of what it sent that was refused."""
+    """One websocket: a latest-wins queue sent by the server's :class:`Outbox` (a slow client never holds up
+    a tick or anyone else), a key-rate token bucket, and counts of what it sent that was refused."""
 
     def __init__(self, ws, server):
         self.ws = ws
@@ -36,9 +95,9 @@ class Connection:
         self.game = None  # Game
         self.seat: int | None = None
         self.queue: collections.deque = collections.deque()
-        self.wake = asyncio.Event()
         self.closed = False
-        self.sender: asyncio.Task | None = None
+        #: the send that had to wait for the client, finishing in a task of its own; the queue waits behind it
+        self.slow: asyncio.Task | None = None
         self.tokens = server.config.key_burst
         self.refilled = time.monotonic()
         self.rejected: collections.Counter = collections.Counter()
@@ -53,31 +112,46 @@ class Connection:
             return
         if state and self.queue and self.queue[-1][0]:
             self.queue[-1] = (True, text)
-        else:
-            self.queue.append((state, text))
+            return  # already marked: the outbox has not sent the state this one replaces
+        self.queue.append((state, text))
         if len(self.queue) > MAX_QUEUED:
             self.closed = True
             self.queue.clear()
             asyncio.ensure_future(self._close(1008, "too slow: messages piled up"))
-        self.wake.set()
+            return
+        self.server.outbox.mark(self)
 
     def send_json(self, obj: dict) -> None:
         self.push(json.dumps(obj, separators=(",", ":")))
 
-    def start(self) -> None:
-        self.sender = asyncio.ensure_future(self._send_loop())
+    def flush(self) -> None:
+        """Send what is queued, each send run to its end here unless it has to wait for the client: then that
+        send finishes in :attr:`slow` and the rest of the queue waits for it."""
+        while self.queue and not self.closed and self.slow is None:
+            _, text = self.queue.popleft()
+            coro = self.ws.send_text(text)
+            try:
+                waiting = coro.send(None)
+            except StopIteration:
+                self.server.messages_out += 1
+                continue
+            except Exception:  # the socket went away: the receive side notices and detaches
+                self.closed = True
+                return
+            self.slow = asyncio.ensure_future(self._finish(coro, waiting))
 
-    async def _send_loop(self) -> None:
+    async def _finish(self, coro, waiting) -> None:
         try:
-            while not self.closed:
-                await self.wake.wait()
-                self.wake.clear()
-                while self.queue and not self.closed:
-                    _, text = self.queue.popleft()
-                    await self.ws.send_text(text)
-                    self.server.messages_out += 1
-        except Exception:  # the socket went away: the receive side notices and detaches
+            await _resume(coro, waiting)
+        except asyncio.CancelledError:
+            raise
+        except Exception:
             self.closed = True
+            return
+        finally:
+            self.slow = None
+        self.server.messages_out += 1
+        self.flush()
 
     async def _close(self, code: int, reason: str) -> None:
         try:
@@ -86,21 +160,18 @@ class Connection:
             pass
 
     async def close(self, code: int = 1000, reason: str = "") -> None:
-        """Send what is queued, then close."""
-        if self.sender is not None and not self.sender.done():
-            self.wake.set()
-            for _ in range(50):
-                if not self.queue:
-                    break
-                await asyncio.sleep(0.01)
+        """Send what is queued (half a second at most), then close."""
+        for _ in range(50):
+            if self.closed or not (self.queue or self.slow is not None):
+                break
+            await asyncio.sleep(0.01)
         self.closed = True
         await self._close(code, reason)
 
     def stop(self) -> None:
         self.closed = True
-        self.wake.set()
-        if self.sender is not None:
-            self.sender.cancel()
+        if self.slow is not None:
+            self.slow.cancel()
 
     def allow(self) -> bool:
         """Token bucket: ``key_rate`` messages per second, bursts of ``key_burst``."""
@@ -156,7 +227,6 @@ async def handle_websocket(server, ws) -> None:
     """The whole life of one websocket: hello (token), then keys until it closes."""
     await ws.accept()
     conn = Connection(ws, server)
-    conn.start()
     try:
         try:
             first = await asyncio.wait_for(ws.receive(), HELLO_TIMEOUT_S)
