@@ -7,6 +7,7 @@ from __future__ import annotations
 import hashlib
 import json
 
+import jax
 import numpy as np
 import pytest
 from script_helpers import load_script
@@ -15,11 +16,28 @@ from jaxcook import zoo
 from jaxcook.agents.policy import BCPolicy, NetworkPolicy
 from jaxcook.io.checkpoints import read_metadata
 from jaxcook.web.partners import PartnerError, default_partners, load_partner
+from jaxcook.zoo import build
 from jaxcook.zoo.build import CHUNK, replay_chunk, replay_pairings
 from jaxcook.zoo.recipe import KINDS, RECIPES
 
 AGENTS = zoo.list_agents()
 LAYOUTS = sorted({n.split("/")[1] for n in AGENTS})
+
+
+@pytest.fixture(scope="module", autouse=True)
+def replays_compiled_at_llvm_o1():
+    """The replays' game loops compiled at XLA's backend optimisation level 1 in this file, not the suite's 0
+    (``tests/conftest.py``): the card replays are run-bound (400 games of featurized play per layout), 8x slower
+    in code built at level 0 (10.4 vs 1.3 s a call); at 1 a layout's compile and run take 11.5 s, against 17 s. The
+    same functions and graph; the cards' games are matched exactly either way."""
+    fast = {"compiler_options": {"xla_backend_optimization_level": 1}}
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(build, "_play_pairings", jax.jit(build._play_pairings.__wrapped__,
+                                                    static_argnames=("policy", "num_games"), **fast))
+        mp.setattr(build, "jit_play_both_seats", jax.jit(
+            build.jit_play_both_seats.__wrapped__, static_argnames=("policy_a", "policy_b", "num_games", "horizon"),
+            **fast))
+        yield
 
 
 def test_the_zoo_ships_agents_with_cards():
