@@ -47,17 +47,20 @@ def test_a_tick_due_during_many_sends_waits_for_a_slice_not_for_all():
         fired = loop.create_future()
         due = loop.time() + 0.02
         loop.call_at(due, lambda: fired.set_result(loop.time()))
+        t0 = loop.time()
         for i, c in enumerate(conns):
             c.push(f'{{"type":"state","i":{i}}}', state=True)
         late = await fired - due
         while server.messages_out < len(conns):
-            await asyncio.sleep(0.01)
+            await asyncio.sleep(0.001)
+        sending = loop.time() - t0
         server.outbox.stop()
-        return late, conns, server.messages_out
+        return late, sending, conns, server.messages_out
 
-    late, conns, out = asyncio.run(run())
+    late, sending, conns, out = asyncio.run(run())
     assert out == 400 and all(c.ws.sent == [f'{{"type":"state","i":{i}}}'] for i, c in enumerate(conns))
-    assert late < 0.15, f"the timer ran {late * 1e3:.0f} ms late behind 0.4 s of sends"
+    # two slices of 13 are 15% of the sends (however slow the machine makes each); all of them, 100%
+    assert late < 0.35 * sending, f"the timer ran {late * 1e3:.0f} ms late behind {sending * 1e3:.0f} ms of sends"
 
 
 def test_a_client_that_cannot_take_more_holds_up_only_itself():
