@@ -71,3 +71,17 @@ def test_a_batch_grows_and_shrinks_under_live_games_without_compiling(engine, ca
         np.testing.assert_array_equal(a[1], b[1])
         played += int((a[0] != 4).sum())
     assert played  # the partner and the keys moved the players: the comparison compares something
+
+
+def test_the_batch_shrinks_by_its_highest_game_not_by_how_many_play(engine):
+    """A game ending below the highest one leaves the batch as it is (a hole, reused by the next game); once the
+    highest ends, the batch shrinks to the bucket that holds the highest game still playing, holes and all."""
+    arena = Arena(engine, 4)
+    slots = [arena.add(f"g{i}", LAYOUT, "2019", 20, 400, "bot", 1) for i in range(5)]
+    assert slots == [0, 1, 2, 3, 4] and arena.capacity == 8
+    arena.remove(2)  # 4 games, the highest in slot 4: 4 slots cannot hold it
+    assert arena.capacity == 8 and arena.slots[4] == "g4"
+    arena.remove(4)  # the highest now in slot 3 (slot 2 a hole): fits in 4
+    assert arena.capacity == 4 and arena.slots == ["g0", "g1", None, "g3"] and arena.active.tolist() == [
+        True, True, False, True]
+    assert arena.add("g5", LAYOUT, "2019", 20, 400, "bot", 1) == 2  # the hole is reused

@@ -390,7 +390,9 @@ class Arena:
         self.slots[slot] = None
         self.active[slot] = False
         self.partner_id[slot] = -1
-        used = max((i for i, g in enumerate(self.slots) if g is not None), default=-1) + 1
+        used = len(self.slots)  # one past the highest occupied slot: from the top down, so a removal below the
+        while used and self.slots[used - 1] is None:  # highest game costs a step, not a scan of every slot
+            used -= 1
         smaller = self.engine.bucket_for(max(used, 1))
         if smaller is not None and smaller < self.capacity and smaller in self.engine.warmed:
             self._alloc(smaller)
