@@ -10,14 +10,13 @@ nearest each archetype. Mean/SD/SE/CoV per agent, paired Wilcoxon tests, coopera
 import argparse
 import json
 import time
-from pathlib import Path
 
 import jax
 import numpy as np
 
 from jaxcook.agents.loading import checkpoint_paths, env_spec, load_policies
 from jaxcook.agents.policy import BCPolicy, NetworkPolicy, RandomPolicy
-from jaxcook.archetypes.coop import closest_members, load_aa_agent
+from jaxcook.archetypes.coop import closest_members, coop_model_path, coop_model_paths, load_aa_agent
 from jaxcook.archetypes.playdata import play_table
 from jaxcook.evaluation.aa_study import (
     diagnose,
@@ -90,7 +89,7 @@ def main(argv=None):
     coop = json.loads(open(a.coop).read())
     models = []
     if not a.no_diagnosis:  # each cooperative model alone, for the diagnosis
-        _, stacked, net, cmeta = load_policies([Path(m["model"]) for m in coop["models"]])
+        _, stacked, net, cmeta = load_policies(coop_model_paths(a.coop, coop))
         for i, m in enumerate(coop["models"]):
             name = f"model: {m.get('name', f'archetype{i}')}"
             agents[name] = (NetworkPolicy(net, cmeta["obs"]), jax.tree.map(lambda x, i=i: x[i:i + 1], stacked))
@@ -113,7 +112,7 @@ def main(argv=None):
     res = run_study(env_params, agents, groups, jax.random.PRNGKey(a.seed), games=a.games)
     if models:  # the oracle knows each partner's weights as the generalist (the models' warm start) sees them
         if coop.get("init"):
-            _, gen_params, gnet, gmeta = load_policies([Path(coop["init"])])
+            _, gen_params, gnet, gmeta = load_policies([coop_model_path(a.coop, coop["init"])])
             gen = NetworkPolicy(gnet, gmeta["obs"])
         else:  # cooperative models trained before the warm start: the first self-play agent sees the partners
             gen, gen_params = agents["PPO_SP"]

@@ -307,10 +307,45 @@ def train_coop_models(population_dir: str | Path, archetypes_path: str | Path, p
     return out
 
 
+def coop_model_path(coop_json: str | Path, model: str) -> Path:
+    """Where a ``coop.json``'s model file is. ``train/coop.py`` writes each path as it named it, relative to the
+    directory it ran in (the project), which holds the ``coop.json`` too: so a relative path is looked for under
+    the ``coop.json``'s own directory and each directory above it, nearest first, then under the working directory
+    (a ``coop.json`` moved out of its project). A study or server started anywhere loads the models of the
+    project the ``coop.json`` belongs to. Raises :class:`CoopModelMissing` naming where it looked."""
+    path = Path(model).expanduser()
+    if path.is_absolute():
+        if path.is_file():
+            return path
+        raise CoopModelMissing(coop_json, model, "(an absolute path)")
+    here = Path(coop_json).expanduser().resolve().parent
+    for base in (here, *here.parents, Path.cwd()):
+        if (base / path).is_file():
+            return base / path
+    raise CoopModelMissing(coop_json, model, f"under {here} or any directory above it, nor under the working "
+                                             f"directory {Path.cwd()}")
+
+
+class CoopModelMissing(FileNotFoundError):
+    """A ``coop.json``'s model file that is not there; ``looked``: where it was looked for."""
+
+    def __init__(self, coop_json, model: str, looked: str):
+        self.model, self.looked = model, looked
+        super().__init__(f"{coop_json}: model {model!r} is not a file {looked}")
+
+
+def coop_model_paths(coop_json: str | Path, d: dict | None = None) -> list[Path]:
+    """Every cooperative model of a ``coop.json`` (``d``: its parsed content, if read already), as
+    :func:`coop_model_path` finds it."""
+    if d is None:
+        d = _read_json(coop_json, "a coop.json from train/coop.py", ("models", "archetypes"))
+    return [coop_model_path(coop_json, m["model"]) for m in d["models"]]
+
+
 def load_aa_agent(coop_json: str | Path, rule: str = DEFAULT_RULE, **options):
     """``(AAAgent, AAParams)`` from the ``coop.json`` of :func:`train_coop_models`."""
     d = _read_json(coop_json, "a coop.json from train/coop.py", ("models", "archetypes"))
-    names, stacked, net, meta = load_policies([Path(m["model"]) for m in d["models"]])
+    names, stacked, net, meta = load_policies(coop_model_paths(coop_json, d))
     models = [jax.tree.map(lambda x, i=i: x[i], stacked) for i in range(len(names))]
     return make_aa_agent(net, meta["obs"], models, np.asarray(d["archetypes"]), rule=rule,
                          horizon=int(meta["config"]["horizon"]), stays=d.get("archetype_stays"), **options)
@@ -324,6 +359,6 @@ def read_coop(coop_json: str | Path) -> dict:
     d = _read_json(coop_json, "a coop.json from train/coop.py", ("models", "archetypes"))
     if not d["models"]:
         raise ValueError(f"{coop_json}: no cooperative models")
-    meta = read_metadata(Path(d["models"][0]["model"]))
+    meta = read_metadata(coop_model_path(coop_json, d["models"][0]["model"]))
     return {"archetypes": np.asarray(d["archetypes"], np.float64), "features": d.get("features"),
             "stays": d.get("archetype_stays"), "horizon": int(meta["config"]["horizon"]), "layout": meta.get("layout")}

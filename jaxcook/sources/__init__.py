@@ -33,7 +33,7 @@ from jaxcook.agents.loading import PolicyLoadError, env_spec, load_policies
 from jaxcook.agents.policy import BCPolicy, NetworkPolicy, RandomPolicy, ScriptedPolicy
 from jaxcook.agents.rundir import RunDir
 from jaxcook.archetypes.agent import DEFAULT_RULE
-from jaxcook.archetypes.coop import load_aa_agent
+from jaxcook.archetypes.coop import CoopModelMissing, coop_model_path, load_aa_agent
 from jaxcook.env import EnvSpec
 from jaxcook.env.layouts import LayoutError
 from jaxcook.human.bc import load_bc
@@ -187,10 +187,12 @@ def _check_coop(path: Path) -> None:
         raise SourceError(f"{path} is not a coop.json of train/coop.py (no 'models' and 'archetypes')")
     for i, m in enumerate(models):
         model = m.get("model") if isinstance(m, dict) else None
-        # jaxcook.archetypes.coop.load_aa_agent opens these as written: relative to the working directory
-        if not isinstance(model, str) or not Path(model).expanduser().is_file():
-            raise SourceError(f"{path}: models[{i}].model {model!r} is not a file (relative paths in a coop.json "
-                              "are relative to the directory the server starts in)")
+        if not isinstance(model, str):
+            raise SourceError(f"{path}: models[{i}].model is {model!r}, not a path")
+        try:  # where load_aa_agent will open it (jaxcook.archetypes.coop.coop_model_path)
+            coop_model_path(path, model)
+        except CoopModelMissing as e:
+            raise SourceError(f"{path}: models[{i}].model {model!r} is not a file {e.looked}") from None
 
 
 def _from_checkpoint(path: Path) -> LoadedAgent:
@@ -208,7 +210,7 @@ def _from_checkpoint(path: Path) -> LoadedAgent:
 def _from_coop(path: Path, aa_rule: str) -> LoadedAgent:
     d = json.loads(path.read_text())
     agent, params = load_aa_agent(path, rule=aa_rule)
-    spec = env_spec(read_metadata(Path(d["models"][0]["model"])))
+    spec = env_spec(read_metadata(coop_model_path(path, d["models"][0]["model"])))
     desc = f"archetypal-analysis agent ({agent.num_models} cooperative models, rule {aa_rule!r})"
     return LoadedAgent("aa", agent, params, spec, desc)
 
