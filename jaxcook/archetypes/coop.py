@@ -307,6 +307,14 @@ def train_coop_models(population_dir: str | Path, archetypes_path: str | Path, p
     return out
 
 
+class CoopModelMissing(FileNotFoundError):
+    """A ``coop.json``'s model file that is not there; ``looked``: where it was looked for."""
+
+    def __init__(self, coop_json, model: str, looked: str):
+        self.model, self.looked = model, looked
+        super().__init__(f"{coop_json}: model {model!r} is not a file {looked}")
+
+
 def coop_model_path(coop_json: str | Path, model: str) -> Path:
     """Where a ``coop.json``'s model file is. ``train/coop.py`` writes each path as it named it, relative to the
     directory it ran in (the project), which holds the ``coop.json`` too: so a relative path is looked for under
@@ -324,14 +332,6 @@ def coop_model_path(coop_json: str | Path, model: str) -> Path:
             return base / path
     raise CoopModelMissing(coop_json, model, f"under {here} or any directory above it, nor under the working "
                                              f"directory {Path.cwd()}")
-
-
-class CoopModelMissing(FileNotFoundError):
-    """A ``coop.json``'s model file that is not there; ``looked``: where it was looked for."""
-
-    def __init__(self, coop_json, model: str, looked: str):
-        self.model, self.looked = model, looked
-        super().__init__(f"{coop_json}: model {model!r} is not a file {looked}")
 
 
 def coop_model_paths(coop_json: str | Path, d: dict | None = None) -> list[Path]:

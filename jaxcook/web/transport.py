@@ -36,7 +36,8 @@ class Outbox:
     connection's own, so nobody else's messages wait for it. One task and one wake-up for all the connections,
     where a task per connection cost a task switch per message (a quarter of the send path at 1,000 games)."""
 
-    #: connections flushed between two yields to the event loop (about 2 ms of writes on a quiet core)
+    #: connections flushed between two yields to the event loop (under 1 ms: a send took ~13 us in a profile at
+    #: 1,000 games)
     SLICE = 32
 
     def __init__(self):
